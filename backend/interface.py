@@ -41,8 +41,12 @@ class WheelCommand:
     steer: (4,) steering goals [rad], CCW positive from +x, inside each wheel's limits.
     wheel_speed: (4,) drive-wheel speed goals [rad/s], positive rolls along the steer angle.
     twist: (3,) the body twist these goals realise, [vx m/s, vy m/s, wz rad/s]; backends that
-        take a body command (the real rover's cmd_vel) send this instead of the joint goals.
-    mode: the drive-mode name (kinematics.DRIVE_MODES key) for backends that want it.
+        take a body command (the real rover's cmd_vel, SteeringCommand.BODY_TWIST) send this
+        instead of the joint goals. For such a backend a re-steer carries a creep-speed twist
+        about the new ICR here (the wheel goals are then that creep, not zeros).
+    mode: the drive mode (kinematics.DRIVE_MODES key) the goals above belong to: during the
+        deceleration before a mode switch it is still the old mode; it becomes the new one
+        with the first goals solved in it. None when the goals belong to no mode.
     stamp: time.monotonic() when the command was made [s]; backends refuse stale commands.
     """
 
@@ -113,6 +117,22 @@ class Telemetry:
     rover_odometry: tuple[float, float, float] | None = None
 
 
+class SteeringCommand(str, enum.Enum):
+    """How a backend's rover takes its steering (BackendStatus.steering).
+
+    JOINT_GOALS: the backend applies WheelCommand.steer and wheel_speed joint by joint (the
+        simulator; the real rover's servo goal topic cmd_vel_motors). Zero wheel speeds with
+        new steering goals turn the wheels on the spot.
+    BODY_TWIST: the backend sends WheelCommand.twist and the rover's own kinematics node turns
+        it into steering (the Archimede's /Archimede/cmd_vel). That node steers only while a
+        non-zero twist arrives and homes the steering to 0 on a zero twist in every mode but
+        in-place, so the app re-steers such a rover with a creep-speed twist instead of zeros.
+    """
+
+    JOINT_GOALS = "joint_goals"
+    BODY_TWIST = "body_twist"
+
+
 class LinkState(str, enum.Enum):
     """Connection state of a backend, shown in the API and the UI."""
 
@@ -134,6 +154,7 @@ class BackendStatus:
     requires_arming: bool
     message: str = ""
     telemetry_age: float | None = None
+    steering: SteeringCommand = SteeringCommand.JOINT_GOALS
     details: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
