@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
+import sys
 
 import pytest
 
@@ -87,8 +87,8 @@ def test_mode_and_wheel_set_axes_follow_what_the_simulator_takes(tmp_path):
                 campaign.load_spec(path)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="ray is installed here")
-def test_ray_without_ray_says_so_and_fails(tmp_path, capsys):
+def test_ray_without_ray_says_so_and_fails(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails as if not installed
     spec = _spec(tmp_path, "[campaign]\nscenario='uphill'\n[fixed]\nslope_deg=5.0\nduration=1.5")
     code = campaign.main([str(spec), "--ray", "127.0.0.1:6379", "--out", str(tmp_path / "out"), "--quiet"])
     assert code == campaign.EXIT_NO_RAY

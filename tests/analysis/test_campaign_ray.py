@@ -1,0 +1,137 @@
+"""`archimede campaign slope_sweep --ray ADDRESS` on a real Ray head, every service on loopback.
+
+The head runs in a temporary HOME and temp dir with token authentication (a token generated for
+it), started and stopped by the `ray` command line as a cluster operator would. Two facts from
+STACK_NOTES.md make it loopback-only: RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 in the environment of
+`ray start` and of the driver (else Ray swaps 127.0.0.1 for the machine's outward address), and
+--node-ip-address=127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import csv
+import ipaddress
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from analysis import campaign
+
+#: How long `ray start` / `ray stop` may take on a loaded 2-core machine [s].
+RAY_COMMAND_TIMEOUT = 120
+#: The figures that must match between the Ray run and the local run of the same point.
+COMPARED = ("path_length", "end_error_m", "slip_median_pct", "slip_iqr_pct", "resteers")
+LOOPBACK = {"127.0.0.1", "::1"}
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _listening() -> set[tuple[str, int]]:
+    """(address, port) of every listening TCP socket on this machine, from /proc/net/tcp{,6}."""
+    found = set()
+    for table, width in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            if state != "0A":  # TCP_LISTEN
+                continue
+            address_hex, port_hex = local.split(":")
+            raw = bytes.fromhex(address_hex)
+            # The kernel prints each 32-bit word in host (little-endian) byte order.
+            words = b"".join(raw[i:i + 4][::-1] for i in range(0, width // 2, 4))
+            address = ipaddress.ip_address(words)
+            mapped = getattr(address, "ipv4_mapped", None)  # ::ffff:127.0.0.1 is 127.0.0.1
+            found.add((str(mapped or address), int(port_hex, 16)))
+    return found
+
+
+@pytest.fixture(scope="module")
+def ray_head():
+    """A one-node Ray cluster on 127.0.0.1 with token auth; yields (address, env, new sockets)."""
+    ray_bin = Path(sys.executable).parent / "ray"
+    archimede_bin = Path(sys.executable).parent / "archimede"
+    # Ray's socket paths live under its temp dir and must stay short (AF_UNIX paths are <108 bytes).
+    home = Path(tempfile.mkdtemp(prefix="rayh"))
+    env = {
+        **os.environ,
+        "HOME": str(home),
+        "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+        "RAY_USAGE_STATS_ENABLED": "0",
+    }
+    env.pop("RAY_ADDRESS", None)
+    token = subprocess.run(
+        [str(ray_bin), "get-auth-token", "--generate"], env=env, capture_output=True, text=True,
+        timeout=RAY_COMMAND_TIMEOUT, check=True,
+    )
+    assert (home / ".ray" / "auth_token").is_file(), token.stderr
+    port = _free_port()
+    before = _listening()
+    started = subprocess.run(
+        [str(ray_bin), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+         "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={home / 't'}"],
+        env=env, capture_output=True, text=True, timeout=RAY_COMMAND_TIMEOUT,
+    )
+    try:
+        assert started.returncode == 0, started.stdout[-2000:] + started.stderr[-2000:]
+        opened = _listening() - before
+        yield f"127.0.0.1:{port}", env, opened, archimede_bin
+    finally:
+        subprocess.run([str(ray_bin), "stop", "--force"], env=env, capture_output=True, timeout=RAY_COMMAND_TIMEOUT)
+        shutil.rmtree(home, ignore_errors=True)
+
+
+def test_the_ray_head_listens_on_loopback_only(ray_head):
+    address, _, opened, _ = ray_head
+    assert ("127.0.0.1", int(address.rsplit(":", 1)[1])) in opened
+    assert {ip for ip, _ in opened} <= LOOPBACK, sorted(opened)
+
+
+def test_slope_sweep_on_ray_matches_the_local_runs(ray_head, tmp_path):
+    address, env, _, archimede_bin = ray_head
+    out = tmp_path / "ray"
+    done = subprocess.run(
+        [str(archimede_bin), "campaign", "slope_sweep", "--ray", address, "--out", str(out), "--quiet"],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert done.returncode == campaign.EXIT_OK, done.stderr[-3000:]
+    summary = json.loads(done.stdout.splitlines()[-1])
+    assert summary["executor"] == "ray" and summary["runs"] == 16 and summary["failed"] == 0
+    with (out / "results.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["run"]) for r in rows] == list(range(16))
+    assert len({r["worker_pid"] for r in rows} - {str(os.getpid())}) >= 1
+
+    # The same points run here, in this process: the simulation is deterministic, so the Ray
+    # workers must give the same figures (the steepest and the gentlest slope of each soil).
+    points = campaign.load_spec("slope_sweep").points()
+    chosen = [p for p in points if p["wheel_speed"] == 1.5 and p["slope_deg"] in (5.0, 20.0)]
+    assert len(chosen) == 4
+    for point in chosen:
+        local = campaign.run_point(point)
+        remote = rows[point["run"]]
+        assert (remote["soil"], float(remote["slope_deg"])) == (point["soil"], point["slope_deg"])
+        for name in COMPARED:
+            assert float(remote[name]) == pytest.approx(float(local[name]), rel=1e-9, abs=1e-12), (point, name)
+    # Steeper is slippier on both soils, on the cluster as here.
+    for soil in ("A", "B"):
+        slips = [float(r["slip_median_pct"]) for r in rows if r["soil"] == soil and float(r["wheel_speed"]) == 1.5]
+        assert slips == sorted(slips) and slips[-1] > slips[0]
+
+
+def test_a_cluster_that_is_not_there_is_a_clear_error(tmp_path, capsys):
+    spec = tmp_path / "spec.toml"
+    spec.write_text("[campaign]\nscenario='uphill'\n[fixed]\nslope_deg=5.0\nduration=1.5\n")
+    code = campaign.main([str(spec), "--ray", f"127.0.0.1:{_free_port()}", "--out", str(tmp_path / "out"), "--quiet"])
+    assert code == campaign.EXIT_NO_RAY
+    assert "cannot connect to the Ray cluster" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "results.csv").exists()
