@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from analysis import metrics
+from kinematics import RoverGeometry
 
 
 def test_path_length_of_a_unit_square():
@@ -204,22 +205,31 @@ def test_bad_input_is_named():
         metrics.rolled_distance(np.zeros((5, 4)), 0.0)
 
 
-def test_same_figures_as_the_simulators_scenario_runner():
-    """The simulator computes these figures itself today; analysis.metrics gives the same
-    numbers on its runs, so it can be the one home of the metric code."""
+def test_the_scenario_runners_figures_match_a_hand_computation_from_its_raw_series():
+    """The figures of an uphill run, recomputed here from the raw series without analysis.metrics:
+    slip s = 1 - (true 3-D distance) / (r x mean |wheel rate| x dt) over the driving phase after
+    the settling skip, the end-point error and the truth's path length."""
     from sim.scenarios import SLIP_SKIP, run_scenario
 
     result = run_scenario("uphill", soil="A", slope_deg=15.0, wheel_speed=3.0, duration=2.0)
     s = result.series
-    truth3 = np.column_stack([s["world_x"], s["world_y"], s["world_z"]])
-    odometry = np.column_stack([s["odo_x"], s["odo_y"]])
+    t = s["t"]
+    driving = np.flatnonzero(s["phase"] == "drive")
+    steady = driving[t[driving] >= t[driving[0]] + SLIP_SKIP]
+    world = np.column_stack([s["world_x"], s["world_y"], s["world_z"]])[steady]
+    true_distance = np.sum(np.linalg.norm(np.diff(world, axis=0), axis=1))
+    rates = np.column_stack([s[f"rate_{w}"] for w in ("fl", "fr", "rl", "rr")])[steady]
+    rolled = np.sum(np.abs(rates[1:]).mean(axis=1) * np.diff(t[steady])) * RoverGeometry.archimede().wheel_radius
+    slip_pct = 100.0 * (1.0 - true_distance / rolled)
+    assert 10.0 < slip_pct < 60.0  # loose soil at 15 deg slips, and not all the way
+    # The runner's median over windows and the whole-run ratio agree on a steady climb.
+    assert result.metrics["slip_median_pct"] == pytest.approx(slip_pct, abs=1.0)
+    assert result.metrics["slip_samples"] > 0
+
     truth = np.column_stack([s["truth_x"], s["truth_y"]])
-    slip = metrics.slip_statistics(metrics.slip_samples(s["t"], truth3, odometry, s["phase"] == "drive", skip=SLIP_SKIP))
-    assert slip["median_pct"] == pytest.approx(result.metrics["slip_median_pct"], rel=1e-12)
-    assert slip["iqr_pct"] == pytest.approx(result.metrics["slip_iqr_pct"], rel=1e-12, abs=1e-12)
-    assert slip["n"] == result.metrics["slip_samples"] > 0
-    deviation = metrics.path_deviation(truth, result.nominal)
-    assert deviation["rms"] == pytest.approx(result.metrics["deviation_rms"], rel=1e-9)
-    end = metrics.endpoint_error(odometry, truth)
-    assert end["error_m"] == pytest.approx(result.metrics["end_error_m"], rel=1e-12)
-    assert end["error_pct"] == pytest.approx(result.metrics["end_error_pct"], rel=1e-2)
+    odometry = np.column_stack([s["odo_x"], s["odo_y"]])
+    error = math.hypot(*(odometry[-1] - truth[-1]))
+    length = float(np.sum(np.hypot(*np.diff(truth, axis=0).T)))
+    assert result.metrics["end_error_m"] == pytest.approx(error, rel=1e-9)
+    assert result.metrics["path_length"] == pytest.approx(length, rel=1e-6)
+    assert result.metrics["end_error_pct"] == pytest.approx(100.0 * error / length, rel=1e-6)
