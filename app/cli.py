@@ -1,6 +1,7 @@
 """The `archimede` command line: serve, scenario, bench, campaign, report.
 
     archimede serve [--backend sim|rover] [--host 127.0.0.1] [--port 8000] [--token T] [--config FILE]
+                    [--allowed-host HOST[:PORT]]... [--allowed-origin SCHEME://HOST[:PORT]]...
                     [--rover-url ws://...] [--rover-config FILE] [--shadow-sim] [--recordings DIR]
     archimede scenario ...      -> sim.cli.main(argv)
     archimede bench NAME ...    -> bench.NAME.main(argv) (kinematics, sim, latency)
@@ -31,6 +32,14 @@ def _serve_parser(subparsers) -> None:
     serve.add_argument("--port", type=int, help="TCP port (default 8000; 0 picks a free one)")
     serve.add_argument("--token", help="token that guards driving (or set ARCHIMEDE_TOKEN)")
     serve.add_argument("--config", dest="config_file", help="TOML file with settings (flags and env override it)")
+    serve.add_argument(
+        "--allowed-host", dest="allowed_hosts", action="append", metavar="HOST[:PORT]",
+        help="another Host name this server answers to (repeatable; 127.0.0.1, localhost, [::1] and --host need none)",
+    )
+    serve.add_argument(
+        "--allowed-origin", dest="allowed_origins", action="append", metavar="SCHEME://HOST[:PORT]",
+        help="another web page origin that may open the WebSockets and change things (repeatable)",
+    )
     serve.add_argument("--mode", help="drive mode at start")
     serve.add_argument("--terrain", choices=("flat", "incline", "heightfield"), help="simulated terrain (default flat)")
     serve.add_argument("--slope", dest="slope_deg", type=float, help="incline slope [deg], 0..30")
@@ -69,6 +78,8 @@ def serve(args: argparse.Namespace) -> int:
             ("port", args.port),
             ("token", args.token),
             ("config_file", args.config_file),
+            ("allowed_hosts", args.allowed_hosts),
+            ("allowed_origins", args.allowed_origins),
             ("mode", args.mode),
             ("terrain", args.terrain),
             ("slope_deg", args.slope_deg),

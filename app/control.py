@@ -2,16 +2,24 @@
 (solve, transition planner, stop -> re-steer -> confirm -> drive, ramps) -> backend, and
 telemetry -> least-squares odometry -> RoverState.
 
-One thread runs `_tick_once` at a fixed rate. Everything the operator can ask (drive, mode, e-stop,
-reset) goes through the thread-safe ControlPort methods, which only record the request under a
-lock; the loop applies it on its next tick. Conventions: REP-103, wheel order FL, FR, RL, RR, SI
-units and radians; times are time.monotonic() [s] unless named otherwise.
+One thread runs `_tick_once` at a fixed rate. Everything the operator can ask goes through the
+thread-safe ControlPort methods. Drive, mode, policy, limits and reset only record the request
+under a lock; the loop applies it on its next tick. Release of the e-stop and arm are requests
+with an answer: they are queued for the loop thread, which owns the backend, and the caller waits
+(at most REQUEST_DEADLINE) for the loop to apply them; without a running loop the caller's thread
+applies them under the same rules. The e-stop alone acts at once on the caller's thread.
+Conventions: REP-103, wheel order FL, FR, RL, RR, SI units and radians; times are
+time.monotonic() [s] unless named otherwise.
 
 Safety rules, all applied in `_tick_once`:
 - watchdog: a drive request lives `duration` seconds (default the watchdog period); after that
   the target is zero and the ramp decelerates the rover;
 - e-stop: latched here and in the backend (Backend.estop(), e.g. the rover link's own latch and
-  e-stop topic) until released; wheels stop at once (no ramp);
+  e-stop topic) until released; wheels stop at once (no ramp). Once estop() has returned no
+  command with a non-zero wheel speed or twist is sent until a release that began after it:
+  estop() counts a generation, a release clears the latch only if no e-stop came since the
+  generation it began with, and the tick sends under the same send lock as estop() takes,
+  re-checking the generation it read (an e-stop in mid-tick turns that tick's command into a stop);
 - fault: backend unhealthy, no telemetry, or telemetry older than telemetry_timeout_s -> stop,
   Phase.FAULT, and the reason in RoverState.message;
 - after an e-stop or a fault the drive input must go neutral (zero or silent) before the rover
@@ -19,6 +27,11 @@ Safety rules, all applied in `_tick_once`:
 
 Tick hooks (add_tick_hook) get the RoverState of every tick on the loop thread, e.g. the
 recorder; they must not block.
+
+Commands: WheelCommand.mode is the mode the goals were solved in (PhaseController.goal_mode), not
+the one asked for: the old mode while decelerating before a switch. A backend whose rover steers
+itself from the twist (BackendStatus.steering is BODY_TWIST) gets re-steers at creep speed
+(settings.creep_speed) instead of zeros; the loop reads that from the status every tick.
 """
 
 from __future__ import annotations
@@ -32,7 +45,15 @@ from collections.abc import Callable
 
 import numpy as np
 
-from backend.interface import WHEEL_NAMES, ArmRefused, Backend, BackendStatus, Telemetry, WheelCommand
+from backend.interface import (
+    WHEEL_NAMES,
+    ArmRefused,
+    Backend,
+    BackendStatus,
+    SteeringCommand,
+    Telemetry,
+    WheelCommand,
+)
 from kinematics import POLICIES, ControllerConfig, ControlOutput, Odometry, PhaseController, RoverGeometry, get_mode
 
 from .lease import Lease
@@ -53,6 +74,8 @@ ENCODER_JUMP_SLACK = 0.5
 RESET_SETTLE = 0.05
 #: How many recent ticks the jitter statistics cover.
 DIAGNOSTIC_WINDOW = 2048
+#: Longest a release or arm waits for the control loop to take it, and again to apply it [s].
+REQUEST_DEADLINE = 1.0
 
 #: PhaseController phase name -> the published Phase.
 _PHASES = {phase.value: phase for phase in Phase}
@@ -71,8 +94,37 @@ class _Inputs:
     mode_generation: int  # counts set_mode calls that changed the mode
     estop: bool
     estop_source: str | None
+    estop_generation: int  # counts estop() calls
     fresh: bool
     request_seq: int
+
+
+class _Request:
+    """A release or an arm for the loop thread to apply; the caller waits on `done`, then
+    re-raises `error` when there is one. generation: the e-stop generation a release began with."""
+
+    __slots__ = ("kind", "generation", "done", "error")
+
+    def __init__(self, kind: str, generation: int = 0) -> None:
+        self.kind = kind
+        self.generation = generation
+        self.done = threading.Event()
+        self.error: Exception | None = None
+
+    def late(self, applying: bool) -> Exception:
+        """The refusal for a request the loop did not apply in time: withdrawn before the loop
+        took it, or (applying) taken but not finished."""
+        if self.kind == "release":
+            outcome = "may still be latched: check the state" if applying else "stays latched"
+            return EStopLatched(
+                f"the control loop {'has not finished' if applying else 'did not take'} the e-stop release "
+                f"within {REQUEST_DEADLINE} s; the e-stop {outcome} and release again"
+            )
+        outcome = "may not be armed: check the state" if applying else "is not armed"
+        return ArmRefused(
+            f"the control loop {'has not finished' if applying else 'did not take'} the arm request "
+            f"within {REQUEST_DEADLINE} s; the backend {outcome} and arm again"
+        )
 
 
 def _finite_twist(twist, name: str = "twist") -> np.ndarray:
@@ -132,7 +184,14 @@ class ControlLoop:
         self._period = 1.0 / settings.control_rate_hz
         self._lease = Lease(settings.lease_timeout_s)
         self._lock = threading.Lock()
+        # Taken by every backend call that can start or stop motion (the tick's send, estop,
+        # release, arm), outside _lock: estop() returning means no send is under way that
+        # read the latch before it.
+        self._send_lock = threading.Lock()
         self._thread: threading.Thread | None = None
+        self._sender: threading.Thread | None = None  # the one thread whose ticks may send (_send_lock)
+        self._accepting = False  # a loop thread takes queued requests (_lock)
+        self._requests: list[_Request] = []  # queued for the loop thread (_lock)
         self._stop_event = threading.Event()
         self._listeners: list[Callable[[], None]] = []
         # (hook, wanted) pairs; replaced, never mutated.
@@ -150,6 +209,7 @@ class ControlLoop:
         self._request_seq = 0
         self._estop = False
         self._estop_source: str | None = None
+        self._estop_generation = 0
         self._reset_requested = False
         self._reset_pose: tuple[float, float, float] | None = None
         self._clear_requested = False
@@ -166,6 +226,7 @@ class ControlLoop:
                 steer_tolerance=settings.steer_tolerance,
                 confirm_time=settings.confirm_s,
                 stopped_wheel_rate=settings.stopped_wheel_rate,
+                creep_speed=settings.creep_speed,
             ),
             policy=settings.policy,
         )
@@ -219,16 +280,35 @@ class ControlLoop:
         """Start the loop thread (idempotent)."""
         if self._thread is not None:
             return
-        self._stop_event.clear()
-        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
-        self._thread.start()
+        # A fresh event per thread: one a timed-out stop() left running keeps its own, set.
+        self._stop_event = threading.Event()
+        thread = threading.Thread(target=self._run, args=(self._stop_event,), name="control-loop", daemon=True)
+        with self._send_lock:
+            self._sender = thread
+        with self._lock:
+            self._accepting = True
+        self._thread = thread
+        thread.start()
 
     def stop(self, timeout: float = 1.0) -> None:
-        """Stop the wheels and the thread."""
+        """Stop the thread and the wheels. On return no tick can send any more: sends are closed
+        first, under the send lock (a tick sending now finishes before, a later one sends
+        nothing); then the thread is joined for up to `timeout` [s] (one still running after
+        that, e.g. in a blocking tick hook, is logged and can no longer send); requests it had
+        not taken are applied here; then backend.stop(). Idempotent."""
+        with self._send_lock:
+            self._sender = None
+        with self._lock:
+            self._accepting = False
+            pending, self._requests = self._requests, []
         self._stop_event.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-            self._thread = None
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout)
+            if thread.is_alive():
+                log.warning("control loop thread still running %.2f s after stop(); its ticks send nothing", timeout)
+        for request in pending:
+            self._apply_request(request)
         try:
             self._backend.stop()
         except Exception:  # the backend may already be gone; stopping must not raise
@@ -296,6 +376,12 @@ class ControlLoop:
     def estop_latched(self) -> bool:
         with self._lock:
             return self._estop
+
+    @property
+    def estop_generation(self) -> int:
+        """How many times estop() has latched the e-stop (0 at start); see release_estop()."""
+        with self._lock:
+            return self._estop_generation
 
     def requested_twist(self) -> tuple[float, float, float]:
         """The latest drive request after the speed limits [m/s, m/s, rad/s]."""
@@ -377,28 +463,42 @@ class ControlLoop:
 
     def estop(self, source: str) -> None:
         """Latch the e-stop here and in the backend (Backend.estop(): the rover link latches
-        its own e-stop and disarms) and stop the wheels now; any client may do this."""
-        with self._lock:
-            self._estop = True
-            self._estop_source = source
-            self._request_until = -math.inf
-        try:
-            self._backend.estop()
-        except Exception:
-            # The latch above already holds the wheel goals at zero from the next tick; a
-            # direct stop is the fastest fallback.
-            log.exception("backend.estop() failed; falling back to backend.stop()")
-            self._backend.stop()
+        its own e-stop and disarms) and stop the wheels now, on the caller's thread; any client
+        may do this. When it returns, no moving command goes out until a release that began
+        after it (the tick sending now, if any, has finished; the next ones see the latch)."""
+        with self._send_lock:
+            with self._lock:
+                self._estop = True
+                self._estop_source = source
+                self._estop_generation += 1
+                self._request_until = -math.inf
+            try:
+                self._backend.estop()
+            except Exception:
+                # The latch above already holds the wheel goals at zero from the next tick; a
+                # direct stop is the fastest fallback.
+                log.exception("backend.estop() failed; falling back to backend.stop()")
+                self._backend.stop()
 
-    def release_estop(self, source: str) -> None:
+    def release_estop(self, source: str, generation: int | None = None) -> None:
         """Unlatch the e-stop (the lease must be free or the caller's): the backend's latch
-        first, then this loop's. The rover stays still until the drive input has gone neutral,
-        and a backend that needs arming needs arm() again."""
-        self._lease.check(source, self._clock(), "release the e-stop")
-        self._backend.release_estop()
+        first, then this loop's, applied by the loop thread. The rover stays still until the
+        drive input has gone neutral, and a backend that needs arming needs arm() again.
+
+        A release clears only the e-stops pressed before it began: `generation` is the
+        estop_generation the caller saw (default: the one at this call). EStopLatched when an
+        e-stop came after that (the latch stays: release again), or when the loop did not apply
+        the release in time; ValueError for a generation that is not one seen yet."""
         with self._lock:
-            self._estop = False
-            self._estop_source = None
+            current = self._estop_generation  # the release begins here
+        if generation is None:
+            generation = current
+        elif not (isinstance(generation, int) and not isinstance(generation, bool) and 0 <= generation <= current):
+            raise ValueError(
+                f"generation must be an e-stop generation already seen, an int in [0, {current}], got {generation!r}"
+            )
+        self._lease.check(source, self._clock(), "release the e-stop")
+        self._submit(_Request("release", generation))
 
     def reset(self, pose: tuple[float, float, float] | None = None, source: str | None = None) -> None:
         """Put the rover back at pose (x [m], y [m], yaw [rad]) or its start, stopped; clears the
@@ -438,15 +538,11 @@ class ControlLoop:
         return self._lease.holder(self._clock())
 
     def arm(self, source: str) -> None:
-        """Allow motion on backends that need an explicit arm. ArmRefused (the backend's
-        reason) when the backend cannot arm now, e.g. the link is down or its e-stop latched."""
+        """Allow motion on backends that need an explicit arm, applied by the loop thread.
+        ArmRefused (the backend's reason) when the backend cannot arm now, e.g. the link is
+        down or its e-stop latched, or when the loop did not apply it in time."""
         self._lease.check(source, self._clock(), "arm the backend")
-        try:
-            self._backend.arm()
-        except ArmRefused:
-            raise
-        except RuntimeError as error:  # backends may raise their own RuntimeError subclass
-            raise ArmRefused(str(error) or f"{type(error).__name__} from backend {self._backend.name}") from error
+        self._submit(_Request("arm"))
 
     def snapshot(self) -> RoverState:
         """The latest published state (the same object until the next tick)."""
@@ -495,9 +591,9 @@ class ControlLoop:
         }
 
     # ---------------------------------------------------------------- the loop
-    def _run(self) -> None:
+    def _run(self, stop_event: threading.Event) -> None:
         next_tick = self._clock()
-        while not self._stop_event.is_set():
+        while not stop_event.is_set():
             start = self._clock()
             late = start - next_tick
             try:
@@ -526,7 +622,7 @@ class ControlLoop:
                 missed = math.ceil((now - next_tick) / self._period)
                 self._overruns += missed
                 next_tick += missed * self._period
-            self._stop_event.wait(max(0.0, next_tick - self._clock()))
+            stop_event.wait(max(0.0, next_tick - self._clock()))
 
     def _call_tick_hooks(self) -> None:
         state = None  # built on the first hook that wants this tick
@@ -549,10 +645,12 @@ class ControlLoop:
         self._inhibit = True
         self._phase = Phase.FAULT
         self._message = f"control loop error: {type(exc).__name__}: {exc}"
-        try:
-            self._backend.stop()
-        except Exception:
-            log.exception("backend.stop() failed after a control error")
+        with self._send_lock:
+            if self._sender is threading.current_thread():
+                try:
+                    self._backend.stop()
+                except Exception:
+                    log.exception("backend.stop() failed after a control error")
         with self._lock:
             self._publish(self._clock())
 
@@ -569,6 +667,7 @@ class ControlLoop:
                 self._mode_generation,
                 self._estop,
                 self._estop_source,
+                self._estop_generation,
                 fresh,
                 self._request_seq,
             )
@@ -579,6 +678,8 @@ class ControlLoop:
 
     def _tick_once(self, now: float) -> bool:
         """One control step; True when it picked up a new drive request."""
+        if self._requests:  # read without the lock: a request queued just now waits one tick
+            self._apply_requests()
         inputs, reset, reset_pose, clear = self._read_inputs(now)
         if reset:
             self._apply_reset(reset_pose, now)
@@ -592,6 +693,9 @@ class ControlLoop:
         fault = self._fault_reason(telemetry, status, now)
 
         controller = self._controller
+        twist_steered = status.steering is SteeringCommand.BODY_TWIST
+        if twist_steered != controller.twist_steered:
+            controller.set_twist_steered(twist_steered)  # re-steer at creep speed, not at zero
         if inputs.mode_generation != self._mode_generation_seen:
             controller.set_mode(inputs.mode)  # the next motion re-steers, even after a stop
             self._mode_generation_seen = inputs.mode_generation
@@ -617,18 +721,90 @@ class ControlLoop:
             self._out = controller.update(target, self._steer, self._rate, now, self._period)
             self._phase = _PHASES[self._out.phase]
 
-        # The output's arrays are fresh per tick and never written again: the command keeps them.
-        out = self._out
-        command = WheelCommand(
-            steer=out.steer, wheel_speed=out.wheel_speed, twist=out.twist, mode=inputs.mode, stamp=now
-        )
-        self._backend.send(command)
+        self._send(inputs, now)
 
         with self._lock:
             self._publish(now)
         picked_up = inputs.request_seq != self._request_seq_seen
         self._request_seq_seen = inputs.request_seq
         return picked_up
+
+    def _send(self, inputs: _Inputs, now: float) -> None:
+        """Send this tick's goals, unless the loop was stopped; an e-stop pressed since the
+        inputs were read turns them into a stop first (under the send lock estop() takes)."""
+        with self._send_lock:
+            if self._sender is not threading.current_thread():
+                return  # stop() has closed the sends
+            with self._lock:
+                overtaken = self._estop_generation != inputs.estop_generation
+                source = self._estop_source
+            if overtaken:
+                self._hold_stopped(Phase.ESTOP, f"e-stop latched by {source}; release it to drive")
+            # The output's arrays are fresh per tick and never written again: the command keeps them.
+            out = self._out
+            command = WheelCommand(
+                steer=out.steer, wheel_speed=out.wheel_speed, twist=out.twist, mode=out.goal_mode, stamp=now
+            )
+            self._backend.send(command)
+
+    # ---------------------------------------------------------------- requests from other threads
+    def _submit(self, request: _Request) -> None:
+        """Have the loop thread apply `request` and wait for it; apply it here when no loop
+        thread takes requests (not started, stopped) or when called from the loop thread."""
+        with self._lock:
+            queued = self._accepting and threading.current_thread() is not self._thread
+            if queued:
+                self._requests.append(request)
+        if not queued:
+            self._apply_request(request)
+        elif not request.done.wait(REQUEST_DEADLINE):
+            with self._lock:
+                taken = request not in self._requests
+                if not taken:
+                    self._requests.remove(request)
+            if not taken or not request.done.wait(REQUEST_DEADLINE):
+                raise request.late(applying=taken)
+        if request.error is not None:
+            raise request.error
+
+    def _apply_requests(self) -> None:
+        with self._lock:
+            requests, self._requests = self._requests, []
+        for request in requests:
+            self._apply_request(request)
+
+    def _apply_request(self, request: _Request) -> None:
+        try:
+            if request.kind == "release":
+                self._apply_release(request.generation)
+            else:
+                self._apply_arm()
+        except Exception as error:  # handed to the caller, which raises it
+            request.error = error
+        finally:
+            request.done.set()
+
+    def _apply_release(self, generation: int) -> None:
+        with self._send_lock:  # no e-stop can come between the check and the unlatch
+            with self._lock:
+                latched, current, source = self._estop, self._estop_generation, self._estop_source
+            if latched and current != generation:
+                raise EStopLatched(
+                    f"e-stop pressed again by {source!r} after this release began; it stays latched: release it again"
+                )
+            self._backend.release_estop()
+            with self._lock:
+                self._estop = False
+                self._estop_source = None
+
+    def _apply_arm(self) -> None:
+        with self._send_lock:
+            try:
+                self._backend.arm()
+            except ArmRefused:
+                raise
+            except RuntimeError as error:  # backends may raise their own RuntimeError subclass
+                raise ArmRefused(str(error) or f"{type(error).__name__} from backend {self._backend.name}") from error
 
     # ---------------------------------------------------------------- measurement
     def _measure(self, telemetry: Telemetry | None, now: float) -> None:

@@ -8,7 +8,9 @@ The relay passes the client's `viser-v<version>` subprotocol upstream and echoes
 selects, or viser closes with 1002 "version mismatch".
 
 When a token is set, the viewer needs it too (viser tabs can drive): open /viser/?token=T once;
-the page sets an HttpOnly cookie that the socket handshake carries.
+the page sets an HttpOnly cookie that the socket handshake carries. Host and Origin are checked
+before any of this (app.guard): the viewer's panel drives, so a page from another origin cannot
+open the relay.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from starlette.websockets import WebSocketDisconnect
 from websockets.asyncio.client import connect
 
 from .api.deps import bearer, token_problem
+from .viser_private import RELAY_HEADER
 
 log = logging.getLogger(__name__)
 
@@ -40,9 +43,12 @@ TOKEN_COOKIE = "archimede_token"
 router = APIRouter(tags=["viser"])
 
 
-def _viser_port(request_or_socket: Request | WebSocket) -> int | None:
+def _viser_upstream(request_or_socket: Request | WebSocket) -> tuple[int, str] | None:
+    """(private viser port, relay secret), or None while viser is not running."""
     runtime = getattr(request_or_socket.app.state, "runtime", None)
-    return None if runtime is None else runtime.viser_port
+    if runtime is None or runtime.viser_port is None or runtime.viser_secret is None:
+        return None
+    return runtime.viser_port, runtime.viser_secret
 
 
 def _provided_token(request_or_socket: Request | WebSocket) -> str | None:
@@ -78,14 +84,16 @@ async def viser_socket(websocket: WebSocket) -> None:
     if token_problem(websocket.app.state.settings, _provided_token(websocket)) is not None:
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason="the viewer needs the token")
         return
-    port = _viser_port(websocket)
+    upstream_address = _viser_upstream(websocket)
     offered = [p for p in websocket.scope.get("subprotocols", []) if p.startswith("viser-v")]
-    if port is None:
+    if upstream_address is None:
         await websocket.close(code=status.WS_1011_INTERNAL_ERROR, reason="viser is not running")
         return
+    port, secret = upstream_address
     try:
         upstream = await connect(
             f"ws://127.0.0.1:{port}/",
+            additional_headers={RELAY_HEADER: secret},
             subprotocols=offered or None,
             compression=None,
             max_size=MAX_MESSAGE,

@@ -9,11 +9,12 @@ from __future__ import annotations
 import ipaddress
 import os
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict, TomlConfigSettingsSource
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict, TomlConfigSettingsSource
 
+from app.guard import normalize_host, normalize_origin
 from kinematics import DRIVE_MODES, POLICIES
 
 #: Hard bounds on any twist the API accepts; the configured speed limits sit below these.
@@ -44,6 +45,22 @@ class Settings(BaseSettings):
         None, description=f"Bearer token that guards driving (at least {MIN_TOKEN_LENGTH} characters)"
     )
     config_file: Path | None = Field(None, description="TOML file with more settings; env and flags override it")
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description=(
+            "More Host names the server answers to, besides 127.0.0.1, localhost and [::1] with the bound "
+            "port and the bound host: 'name' (with the bound port, or none as a reverse proxy sends it) or "
+            "'name:port'; no wildcards. ARCHIMEDE_ALLOWED_HOSTS takes them comma-separated"
+        ),
+    )
+    allowed_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description=(
+            "More page origins ('http://host[:port]' or 'https://host[:port]') that may open the WebSockets "
+            "and send requests that change things; the server's own origins (any allowed host, http or "
+            "https) need no entry. ARCHIMEDE_ALLOWED_ORIGINS takes them comma-separated"
+        ),
+    )
 
     backend: Literal["sim", "rover"] = Field("sim", description="Which rover to drive")
     wheel_set: Literal["low_grousers", "high_grousers"] | None = Field(
@@ -81,6 +98,13 @@ class Settings(BaseSettings):
     stopped_wheel_rate: float = Field(
         0.05, gt=0.0, le=1.0, description="Wheels slower than this count as stopped [rad/s]"
     )
+    creep_speed: float = Field(
+        0.05,
+        gt=0.0,
+        le=0.2,
+        description="Re-steer creep of a rover that steers itself from the body twist (the real rover's "
+        "cmd_vel): fastest wheel speed over the ground while its wheels turn [m/s]",
+    )
 
     trace_capacity: int = Field(20000, ge=100, le=1_000_000, description="Samples kept per trace (ring buffer)")
     trace_rate_hz: float = Field(20.0, gt=0.0, le=100.0, description="Trace sampling rate while moving [Hz]")
@@ -105,6 +129,21 @@ class Settings(BaseSettings):
                 raise ValueError(f"config file {str(path)!r} does not exist; pass an existing TOML file")
             sources.append(TomlConfigSettingsSource(settings_cls, toml_file=path))
         return tuple(sources)
+
+    @field_validator("allowed_hosts", "allowed_origins", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: object) -> object:
+        return [part for part in value.split(",") if part.strip()] if isinstance(value, str) else value
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _valid_hosts(cls, value: list[str]) -> list[str]:
+        return list(dict.fromkeys(normalize_host(entry) for entry in value))
+
+    @field_validator("allowed_origins")
+    @classmethod
+    def _valid_origins(cls, value: list[str]) -> list[str]:
+        return list(dict.fromkeys(normalize_origin(entry) for entry in value))
 
     @field_validator("mode")
     @classmethod

@@ -24,6 +24,9 @@ import websockets.sync.client
 
 #: Generous bounds on waiting for a condition [s]; a healthy run meets them far sooner.
 DEADLINE = 20.0
+#: Pause between two polls of /api/state inside a deadline loop [s], so a waiting test does not
+#: compete with the 100 Hz control loop for the two cores.
+POLL_INTERVAL = 0.02
 START_DEADLINE = 60.0
 
 
@@ -51,6 +54,7 @@ class ServerProcess:
                 return state
             if time.monotonic() > end:
                 raise AssertionError(f"state condition not met within {deadline} s; last state: {state}")
+            time.sleep(POLL_INTERVAL)  # a poll interval inside the deadline loop, not a wait
 
     def stop(self) -> int:
         """Ctrl-C, as a person would; the exit status."""

@@ -1,9 +1,11 @@
 """The control loop in-process on the real PyBullet backend: faults, reset, e-stop latch (here and
-in the backend), arming refusals, tick hooks, and the pieces it is built from (lease, trace
-rings, ICR drive, settings)."""
+in the backend), arming refusals, tick hooks, the mode its commands carry, re-steering a rover
+that steers itself, and the pieces it is built from (lease, trace rings, ICR drive, settings).
+The e-stop under concurrent requests is in test_control_races.py."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -20,7 +22,7 @@ from app.serialize import state_to_dict
 from app.settings import Settings
 from app.state import Phase, RoverState
 from app.traces import TraceBuffer
-from backend.interface import Backend
+from backend.interface import Backend, SteeringCommand
 from kinematics import RoverGeometry
 
 DEADLINE = 20.0
@@ -42,7 +44,8 @@ class FrozenLink(Backend):
     """The real simulation behind a link that can freeze: while frozen, latest() keeps
     returning the last telemetry it let through, as a stalled connection would. It logs the
     e-stop and arm calls and can refuse to arm, as the rover link does (the e-stop itself is
-    the Backend default: stop)."""
+    the Backend default: stop). It journals (mode, moving) for every command, and reports the
+    steering command `steering` in its status (the simulation applies joint goals either way)."""
 
     name = "sim"
 
@@ -52,6 +55,8 @@ class FrozenLink(Backend):
         self._last = None
         self.calls: list[str] = []
         self.arm_refusal: str | None = None
+        self.sent: list[tuple[str | None, bool]] = []
+        self.steering = SteeringCommand.JOINT_GOALS
 
     def estop(self) -> None:
         self.calls.append("estop")
@@ -70,6 +75,7 @@ class FrozenLink(Backend):
         self.inner.start()
 
     def send(self, command) -> None:
+        self.sent.append((command.mode, bool(np.any(command.wheel_speed) or np.any(command.twist))))
         self.inner.send(command)
 
     def latest(self):
@@ -78,7 +84,7 @@ class FrozenLink(Backend):
         return self._last
 
     def status(self):
-        return self.inner.status()
+        return dataclasses.replace(self.inner.status(), steering=self.steering)
 
     def reset(self, pose=None) -> None:
         self.inner.reset(pose)
@@ -232,6 +238,39 @@ def test_a_tick_hook_that_is_not_wanted_is_skipped(loop):
     wanted[0] = True
     wait_for(loop, lambda s: len(seen) > 3)
     assert all(b.time > a.time for a, b in zip(seen, seen[1:]))
+
+
+def test_commands_carry_the_mode_their_goals_belong_to(loop, backend):
+    hold(loop, [0.2, 0.0, 0.0], lambda s: s.phase is Phase.DRIVE and s.twist[0] > 0.1)
+    del backend.sent[:]
+    loop.set_mode("lateral", source="test")
+    hold(loop, [0.0, 0.1, 0.0], lambda s: s.phase is Phase.DRIVE and s.twist[1] > 0.05)
+    modes = [mode for mode, _ in backend.sent]
+    switch = modes.index("lateral")
+    # The deceleration is still the old mode's; the new one starts with its first goals, stopped.
+    assert set(modes[:switch]) == {"symmetric_ackermann"} and set(modes[switch:]) == {"lateral"}
+    assert any(moving for _, moving in backend.sent[:switch]) and not backend.sent[switch - 1][1]
+
+
+def test_a_twist_steered_backend_re_steers_at_creep_speed(loop, backend):
+    backend.steering = SteeringCommand.BODY_TWIST
+    states: list[RoverState] = []
+    loop.add_tick_hook(states.append)
+    # From straight to a left turn about (0, 1): a steering jump, so a re-steer.
+    driving = hold(loop, [0.2, 0.0, 0.2], lambda s: s.phase is Phase.DRIVE and s.twist[0] > 0.15)
+    loop.remove_tick_hook(states.append)
+    states = states[: states.index(driving) + 1]  # up to there: later the watchdog may stop it
+    creeping = [s for s in states if s.phase in (Phase.RESTEER, Phase.CONFIRM)]
+    assert creeping
+    creep_speed = Settings().creep_speed
+    for state in creeping:
+        vx, vy, wz = state.twist
+        assert (-vy / wz, vx / wz) == pytest.approx((0.0, 1.0), abs=1e-9)  # the target's ICR
+        fastest = max(abs(w.speed_goal) for w in state.wheels) * GEOMETRY.wheel_radius
+        assert fastest == pytest.approx(creep_speed, rel=1e-9)
+    # From the first re-steer tick on, never a zero twist: the rover's node would home the wheels.
+    first = states.index(creeping[0])
+    assert all(s.twist != (0.0, 0.0, 0.0) for s in states[first:])
 
 
 def test_watchdog_decelerates_along_the_same_arc(loop):

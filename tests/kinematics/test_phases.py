@@ -197,3 +197,131 @@ def test_unknown_mode_and_policy_are_refused():
     with pytest.raises(ValueError, match="nearest"):
         PhaseController(G, "parallel", policy="nearest")
     assert (controller.mode, controller.policy) == ("parallel", "paper")
+
+
+# -- a rover that steers itself from the twist, and the mode of the goals ----------------------
+
+
+class SelfSteeringRover:
+    """The rover's own kinematics node (cmd_vel): it takes only the twist, in the mode of the
+    goals (the link switches the rover's mode when that changes), steers toward the twist's
+    inverse kinematics at the rate cap and drives the wheels at its speeds; a zero twist homes
+    the steering to 0 (in every mode but in-place) and stops the wheels."""
+
+    def __init__(self, steer=None):
+        self.steer = np.zeros(4) if steer is None else np.array(steer, dtype=float)
+        self.rate = np.zeros(4)
+
+    def apply(self, output):
+        if np.any(output.twist):
+            solution = solve(output.goal_mode, output.twist, G, current_steer=self.steer)
+            goal, self.rate = solution.steer[0], solution.wheel_speed[0].copy()
+        else:
+            goal = self.steer if output.goal_mode == "in_place" else np.zeros(4)
+            self.rate = np.zeros(4)
+        self.steer = self.steer + np.clip(goal - self.steer, -G.max_steer_rate * DT, G.max_steer_rate * DT)
+
+
+def follow(controller, plant, target, ticks, start=0.0):
+    outputs = []
+    for i in range(ticks):
+        outputs.append(controller.update(target, plant.steer, plant.rate, start + i * DT, DT))
+        plant.apply(outputs[-1])
+    return outputs
+
+
+def fastest_over_ground(output):
+    return float(np.max(np.abs(output.wheel_speed))) * G.wheel_radius
+
+
+def test_twist_steered_resteer_creeps_about_the_targets_icr():
+    controller, plant = PhaseController(G, "symmetric_ackermann", twist_steered=True), SelfSteeringRover()
+    target = [0.2, 0.0, 0.2]  # left turn about (0, 1): a steering jump from straight, so a re-steer
+    outputs = follow(controller, plant, target, 60)
+    creeping = [o for o in outputs if o.phase in ("resteer", "confirm")]
+    assert creeping and outputs[-1].phase == "drive" and controller.reason == "steering_jump"
+    goal = solve("symmetric_ackermann", target, G)
+    for out in creeping:
+        assert np.any(out.twist)
+        np.testing.assert_allclose((-out.twist[1] / out.twist[2], out.twist[0] / out.twist[2]), (0.0, 1.0), atol=1e-9)
+        assert fastest_over_ground(out) == pytest.approx(ControllerConfig().creep_speed, rel=1e-9)
+        np.testing.assert_allclose(out.steer, goal.steer[0], atol=1e-9)  # steering goals unchanged
+        # wheel speeds consistent with the twist: the goal's, scaled like it
+        np.testing.assert_allclose(out.wheel_speed * goal.twist[0][0], goal.wheel_speed[0] * out.twist[0], atol=1e-12)
+    # the phases still end on the measured steering
+    assert np.max(np.abs(plant.steer - goal.steer[0])) <= ControllerConfig().steer_tolerance
+
+
+def test_joint_goal_resteer_still_holds_the_wheels():
+    controller, plant = PhaseController(G, "symmetric_ackermann"), IdealServos()
+    outputs = follow(controller, plant, [0.2, 0.0, 0.2], 60)
+    held = [o for o in outputs if o.phase in ("resteer", "confirm")]
+    assert held and outputs[-1].phase == "drive"
+    assert all(not o.twist.any() and not o.wheel_speed.any() for o in held)
+
+
+def test_twist_steered_drive_ramps_up_from_the_creep_across_a_mode_switch():
+    config = ControllerConfig(creep_speed=0.04)
+    controller, plant = PhaseController(G, "parallel", config, twist_steered=True), SelfSteeringRover()
+    follow(controller, plant, [0.1, 0.0, 0.0], 50)
+    controller.set_mode("lateral")
+    outputs = follow(controller, plant, [0.0, 0.2, 0.0], 100, start=1.0)
+    phases = [o.phase for o in outputs]
+    first, drive = phases.index("resteer"), phases.index("drive")
+    assert first < phases.index("confirm") < drive
+    # From the first re-steer goal on, the node never sees a zero twist (it would home the wheels).
+    assert all(np.any(o.twist) for o in outputs[first:])
+    np.testing.assert_allclose(np.degrees(plant.steer), [-90, 90, 90, -90], atol=0.5)
+    np.testing.assert_array_equal(outputs[drive].twist, outputs[drive - 1].twist)  # the tick that ends confirm
+    assert outputs[drive].twist[1] == pytest.approx(0.04, rel=1e-9)  # lateral: every wheel at the body speed
+    speeds = [o.twist[1] for o in outputs[drive : drive + 4]]
+    np.testing.assert_allclose(np.diff(speeds), config.linear_accel * DT, rtol=1e-9)  # the ramp goes on from the creep
+
+
+def test_twist_steered_zero_target_during_resteer_goes_idle():
+    controller, plant = PhaseController(G, "symmetric_ackermann", twist_steered=True), SelfSteeringRover()
+    out = drive_until(controller, plant, [0.2, 0.0, 0.2], "resteer")
+    assert np.any(out.twist)
+    out = controller.update([0.0, 0.0, 0.0], plant.steer, plant.rate, 1.0, DT)
+    assert out.phase == "idle" and not out.twist.any() and not out.wheel_speed.any() and out.solution is None
+
+
+def test_twist_steered_creep_never_speeds_up_a_target_slower_than_it():
+    controller, plant = PhaseController(G, "symmetric_ackermann", twist_steered=True), SelfSteeringRover()
+    target = [0.01, 0.0, 0.01]  # its fastest wheel is far slower than the creep
+    out = drive_until(controller, plant, target, "resteer")
+    np.testing.assert_allclose(out.twist, solve("symmetric_ackermann", target, G).twist[0], atol=1e-12)
+
+
+def test_goal_mode_is_the_old_mode_while_stopping_and_the_new_from_the_first_resteer_goal():
+    controller, plant = PhaseController(G, "parallel"), IdealServos()
+    out = drive_until(controller, plant, [0.1, 0.0, 0.0], "drive")
+    assert out.goal_mode == "parallel" == controller.goal_mode
+    follow(controller, plant, [0.1, 0.0, 0.0], 20, start=1.0)
+    controller.set_mode("lateral")
+    outputs = follow(controller, plant, [0.0, 0.1, 0.0], 150, start=2.0)
+    modes = {phase: {o.goal_mode for o in outputs if o.phase == phase} for phase in ("stopping", "resteer", "drive")}
+    assert modes == {"stopping": {"parallel"}, "resteer": {"lateral"}, "drive": {"lateral"}}
+    switch = next(i for i, o in enumerate(outputs) if o.goal_mode == "lateral")
+    assert outputs[switch].phase == "resteer" and not outputs[switch - 1].wheel_speed.any()  # stopped first
+
+
+def test_goal_mode_after_a_switch_at_rest_waits_for_motion():
+    controller, plant = PhaseController(G, "parallel"), IdealServos()
+    controller.set_mode("lateral")
+    idle = controller.update([0.0, 0.0, 0.0], plant.steer, plant.rate, 0.0, DT)
+    assert idle.goal_mode == "parallel" and controller.mode == "lateral"
+    controller.halt()
+    assert controller.output().goal_mode == "parallel"
+    out = drive_until(controller, plant, [0.0, 0.1, 0.0], "resteer", start=1.0)
+    assert out.goal_mode == "lateral"
+
+
+def test_creep_and_steering_settings_are_checked():
+    with pytest.raises(ValueError, match="creep_speed"):
+        ControllerConfig(creep_speed=0.0)
+    controller = PhaseController(G, "parallel")
+    with pytest.raises(ValueError, match="twist_steered"):
+        controller.set_twist_steered("yes")
+    controller.set_twist_steered(True)
+    assert controller.twist_steered
