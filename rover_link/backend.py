@@ -16,14 +16,29 @@ Link states (backend.interface.LinkState):
                   closed: the socket is reset (SO_LINGER 0, the kernel drops what it holds)
                   and the link reconnects with jittered backoff; it comes back DISARMED
 
+Command paths (config command.path, rover_link.paths): "twist" sends WheelCommand.twist on
+/Archimede/cmd_vel and the rover's onboard kinematics node steers (status().steering is
+BODY_TWIST); "servos" sends the app's own steer / wheel_speed goals on cmd_vel_motors
+(robot4ws_msgs/Dynamixel_parameters1), "joints" on eight per-joint topics (JOINT_GOALS). On the
+joint-goal paths the kinematic_mode service is never called (the app's modes are authoritative)
+and, with servo_goals.watch_other_publishers, goals on cmd_vel_motors from anyone else (the
+onboard node, which must be stopped) make the link refuse motion.
+
 Motion rules: nothing is published while disarmed (only the zero burst of disarm/stop/estop).
-While armed a twist goes out at command.rate_hz; it is zero unless the link is CONNECTED, no
-e-stop is latched, the app's command is finite, newer than the arming and younger than
-safety.command_max_age_s, and the rover confirmed the command's drive mode. A command queued
-while the link was down is never sent: arming is required after every reconnect and only
-commands stamped after arming count. Commands never queue up on the way either: a WebSocket
-ping follows each one, and while safety.max_unconfirmed_commands are unconfirmed by a pong the
-tick is skipped rather than adding to a backlog (a slow or stalled rover).
+While armed the goals go out at command.rate_hz; they are zero (zero speeds, and on the
+joint-goal paths the steering held at the measured angles, never homed) unless the link is
+CONNECTED, no e-stop is latched, the app's command is finite, newer than the arming and younger
+than safety.command_max_age_s, and (twist path) the rover confirmed the command's drive mode.
+A command queued while the link was down is never sent: arming is required after every
+reconnect and only commands stamped after arming count. Commands never queue up on the way
+either: a WebSocket ping follows each one, and while safety.max_unconfirmed_commands are
+unconfirmed by a pong the tick is skipped rather than adding to a backlog (a slow or stalled
+rover).
+
+Mode switch (twist path): WheelCommand.mode is the mode its goals belong to, so the ramp down of
+the old mode goes out as it comes. Once a command of another mode arrives, zeros go out until
+every measured wheel rate is below mode_service.stopped_wheel_rate; only then is kinematic_mode
+called, and the new mode's motion goes out only after the rover answered flag true.
 
 Units: twist [vx m/s, vy m/s, wz rad/s], angles [rad], wheel rates [rad/s], times [s].
 """
@@ -49,6 +64,7 @@ from backend.interface import Backend, BackendStatus, LinkState, Pose3D, Telemet
 from kinematics import DRIVE_MODES
 from rover_link import messages
 from rover_link.config import RoverLinkConfig, load_config
+from rover_link.paths import Goals, ServoPath, make_path
 from rover_link.rosbridge import RosbridgeConnection, RosbridgeError, ServerStatus, ServiceCallError
 
 LOG = logging.getLogger(__name__)
@@ -100,6 +116,7 @@ class RoverLinkBackend(Backend):
         config = config or RoverLinkConfig()
         self.config = config.with_url(url) if url is not None else config
         self._joints = messages.JointMap(self.config.joints.wheels)
+        self._path = make_path(self.config, self._joints)
         self._lock = threading.Lock()
         # Shared between threads (guarded by _lock).
         self._command: WheelCommand | None = None
@@ -124,6 +141,7 @@ class RoverLinkBackend(Backend):
             "last_malformed": None,
             "last_bad_frame": None,
             "refusal": None,
+            "servo_conflict": None,
         }
         self._odom_rebase: tuple[float, float, float] | None = None
         self._odom_rebase_target: tuple[float, float, float] | None = None
@@ -172,7 +190,7 @@ class RoverLinkBackend(Backend):
         with self._lock:
             telemetry = self._telemetry
             notes = dict(self._notes)
-            refused = notes["command_refused"] or notes["mode_error"]
+            refused = notes["command_refused"] or notes["mode_error"] or notes["servo_conflict"]
             healthy = self._link is LinkState.CONNECTED and not refused
             message = self._message
             if refused:
@@ -181,6 +199,7 @@ class RoverLinkBackend(Backend):
                 "url": self.config.url,
                 "ros_version": self.config.ros_version,
                 "estop_latched": self._estop,
+                "command_path": self.config.command.path,
                 "server_statuses": [dataclasses.asdict(s) for s in self._statuses],
                 **notes,
                 **dict(self._counters),
@@ -193,6 +212,7 @@ class RoverLinkBackend(Backend):
                 requires_arming=True,
                 message=message,
                 telemetry_age=None if telemetry is None else now - telemetry.received,
+                steering=self._path.steering,
                 details=details,
             )
 
@@ -210,7 +230,7 @@ class RoverLinkBackend(Backend):
         self.stop()
 
     def stop(self) -> None:
-        """Stop now: a burst of zero twists, and the app's last command is forgotten."""
+        """Stop now: a burst of zero goals, and the app's last command is forgotten."""
         with self._lock:
             self._command = None
             self._bursts += 1
@@ -223,6 +243,8 @@ class RoverLinkBackend(Backend):
                 raise ArmRefused("e-stop is latched: call release_estop() before arm()")
             if self._notes["command_refused"]:
                 raise ArmRefused(f"the rover refuses our commands: {self._notes['command_refused']}")
+            if self._notes["servo_conflict"]:
+                raise ArmRefused(self._notes["servo_conflict"])
             if self._link is not LinkState.CONNECTED:
                 raise ArmRefused(f"link is {self._link.value} ({self._message}); arm once it is CONNECTED")
             if not self._armed:
@@ -409,9 +431,16 @@ class _Session:
         self.reached_connected = False
         self.lost = asyncio.Event()
         self.lost_reason = ""
+        self.path = backend._path
+        #: The drive mode the rover confirmed this session (None: unknown, e.g. after a failed call).
         self.mode_confirmed: str | None = None
+        self.mode_requested: str | None = None
         self.mode_task: asyncio.Task[None] | None = None
         self.mode_retry_at = 0.0
+        #: When zeros began for a pending mode switch [monotonic s]; None: no switch pending.
+        self.switch_since: float | None = None
+        #: When goals from another publisher last arrived on the servo topic [monotonic s].
+        self.other_servo_publisher_at: float | None = None
         #: send times of commands (all / moving ones) no pong has confirmed delivered yet
         self.unconfirmed: collections.deque[float] = collections.deque()
         self.unconfirmed_motion: collections.deque[float] = collections.deque()
@@ -428,7 +457,9 @@ class _Session:
     async def run(self) -> tuple[str, bool]:
         b = self.b
         b._set(LinkState.CONNECTING, "connected, waiting for telemetry")
-        b._note(mode_confirmed=None, mode_error=None, command_refused=None, subscription_refused=None)
+        b._note(
+            mode_confirmed=None, mode_error=None, command_refused=None, subscription_refused=None, servo_conflict=None
+        )
         tasks: list[asyncio.Task[Any]] = []
         waits: list[asyncio.Task[Any]] = []
         try:
@@ -482,28 +513,17 @@ class _Session:
             self.lost.set()
 
     def _published_topics(self) -> set[str]:
-        cfg = self.cfg
-        topics = {cfg.command.topic}
-        if cfg.estop.topic is not None:
-            topics.add(cfg.estop.topic)
-        if cfg.joint_commands.enabled:
-            for wheel in cfg.joints.wheels:
-                topics.update(t for t in (wheel.steer_command_topic, wheel.drive_command_topic) if t is not None)
+        topics = set(self.path.topics())
+        if self.cfg.estop.topic is not None:
+            topics.add(self.cfg.estop.topic)
         return topics
 
     async def _setup(self) -> None:
         cfg = self.cfg
-        await self.conn.advertise(cfg.command.topic, cfg.command.effective_type)
+        for topic, type_name in self.path.topics().items():
+            await self.conn.advertise(topic, type_name)
         if cfg.estop.topic is not None:
             await self.conn.advertise(cfg.estop.topic, cfg.estop.type)
-        if cfg.joint_commands.enabled:
-            for wheel in cfg.joints.wheels:
-                for topic, type_name in (
-                    (wheel.steer_command_topic, cfg.joint_commands.steer_type),
-                    (wheel.drive_command_topic, cfg.joint_commands.drive_type),
-                ):
-                    if topic is not None:  # the config validator requires all eight when enabled
-                        await self.conn.advertise(topic, type_name)
         subscriptions = (
             (cfg.joint_states, self._on_joint_states),
             (cfg.odom, self._on_odom),
@@ -514,6 +534,9 @@ class _Session:
                 await self.conn.subscribe(
                     sub.topic, sub.type, handler, throttle_rate_ms=sub.throttle_rate_ms, queue_length=sub.queue_length
                 )
+        if isinstance(self.path, ServoPath) and cfg.servo_goals.watch_other_publishers:
+            # Every goal on the topic, our own echoes included: another node's may come in between.
+            await self.conn.subscribe(cfg.servo_goals.topic, cfg.servo_goals.type, self._on_servo_goals, queue_length=0)
         with self.b._lock:
             latched, release = self.b._estop, self.b._estop_release_pending
         if latched:
@@ -614,6 +637,32 @@ class _Session:
             return
         self.mocap = (received, pose)
 
+    def _on_servo_goals(self, msg: Any, received: float) -> None:
+        servo = self.cfg.servo_goals
+        try:
+            sample = messages.parse_servo_goals(msg)
+        except messages.MessageError as exc:
+            self._malformed(servo.topic, exc)
+            return
+        if sample.frame_id == servo.frame_id:
+            return  # our own goals, echoed by rosbridge
+        self.other_servo_publisher_at = received
+        self.b._count("servo_goals_from_others")
+        conflict = (
+            f"another node publishes servo goals on {servo.topic} (frame_id {sample.frame_id!r}): stop the "
+            'onboard kinematics node before driving with command.path = "servos"'
+        )
+        with self.b._lock:
+            if self.b._notes["servo_conflict"] is None:
+                LOG.warning("%s", conflict)
+            self.b._notes["servo_conflict"] = conflict
+
+    def _expire_servo_conflict(self, now: float) -> None:
+        seen = self.other_servo_publisher_at
+        if seen is not None and now - seen > self.cfg.servo_goals.other_publisher_hold_s:
+            self.other_servo_publisher_at = None
+            self.b._note(servo_conflict=None)
+
     # ---- watchdog ----------------------------------------------------------------------------
 
     async def _watchdog(self) -> None:
@@ -628,6 +677,7 @@ class _Session:
             rtt = max(self.conn.last_rtt or 0.0, waiting)
             self.b._note(rtt_s=self.conn.last_rtt)
             self._confirm_motion()
+            self._expire_servo_conflict(now)
             topic = self.cfg.joint_states.topic
             rover_said = f" (rover said: {self.refusal})" if self.refusal else ""
             if age > safety.lost_age_s:
@@ -708,8 +758,9 @@ class _Session:
                 b._estop_release_pending = False
 
     async def _zero_burst(self, estop: bool) -> None:
+        stop = Goals.stop(self._measured_steer())
         for _ in range(self.cfg.estop.burst):
-            await self._publish_twist(np.zeros(3))
+            await self._publish_goals(stop)
         self.b._count("zero_bursts")
         if estop:
             for _ in range(self.cfg.estop.burst):
@@ -719,40 +770,45 @@ class _Session:
         if self.cfg.estop.topic is not None:
             await self.conn.publish(self.cfg.estop.topic, {"data": stopped})
 
-    async def _publish_twist(self, twist: np.ndarray) -> None:
-        cmd = self.cfg.command
-        if cmd.stamped:
-            msg = messages.twist_stamped_msg(twist, time.time(), cmd.frame_id, self.cfg.ros_version)
-        else:
-            msg = messages.twist_msg(twist)
-        await self.conn.publish(cmd.topic, msg)
+    async def _publish_goals(self, goals: Goals) -> None:
+        for topic, msg in self.path.publications(goals, time.time()):
+            await self.conn.publish(topic, msg)
 
-    def _decide(self, now: float) -> tuple[np.ndarray, WheelCommand | None, str]:
-        """The twist to send this tick, the command it comes from, and why it is zero."""
+    def _measured_steer(self) -> np.ndarray | None:
+        """The steering to hold while stopped: the latest measured angles (None before any)."""
+        telemetry = self.b.latest()
+        return None if telemetry is None else telemetry.steer
+
+    def _decide(self, now: float) -> tuple[Goals, WheelCommand | None, str]:
+        """The goals to send this tick, the command they come from, and why they are zero."""
         b = self.b
         with b._lock:
             command, armed_at, estop, link = b._command, b._armed_at, b._estop, b._link
-            refused = b._notes["command_refused"]
-        zero = np.zeros(3)
+            refused = b._notes["command_refused"] or b._notes["servo_conflict"]
+
+        def stop(reason: str) -> tuple[Goals, None, str]:
+            return Goals.stop(self._measured_steer()), None, reason
+
         if estop:
-            return zero, None, "e-stop latched"
+            return stop("e-stop latched")
         if link is not LinkState.CONNECTED:
-            return zero, None, f"link {link.value}"
+            return stop(f"link {link.value}")
         if refused:
-            return zero, None, refused
+            return stop(refused)
         if command is None:
-            return zero, None, "no command"
+            return stop("no command")
         if not command.is_finite:
-            return zero, None, "non-finite command"
+            return stop("non-finite command")
         if command.stamp < armed_at:
-            return zero, None, "command older than the arming (queued before it)"
+            return stop("command older than the arming (queued before it)")
         age = now - command.stamp
         if age > self.cfg.safety.command_max_age_s:
-            return zero, None, f"command {age:.3f} s old > {self.cfg.safety.command_max_age_s:.3f} s allowed"
-        if command.mode is not None and self.cfg.mode_service.enabled and command.mode != self.mode_confirmed:
-            self._request_mode(command.mode, now)
-            return zero, None, f"waiting for the rover to confirm mode {command.mode}"
-        return command.twist, command, ""
+            return stop(f"command {age:.3f} s old > {self.cfg.safety.command_max_age_s:.3f} s allowed")
+        if self.path.uses_mode_service and self.cfg.mode_service.enabled and command.mode is not None:
+            waiting = self._mode_gate(command.mode, now)
+            if waiting:
+                return stop(waiting)
+        return Goals.of(command), command, ""
 
     async def _tick(self, now: float) -> None:
         b = self.b
@@ -772,7 +828,7 @@ class _Session:
                 # them and arrive late. Skip; the next tick sends the then-freshest command.
                 b._count("ticks_skipped_unconfirmed")
                 return
-        twist, command, reason = self._decide(now)
+        goals, command, reason = self._decide(now)
         with b._lock:
             if reason != b._notes["refusal"]:
                 if not reason:
@@ -782,10 +838,8 @@ class _Session:
                     LOG.log(logging.INFO if benign else logging.WARNING, "rover link sends zeros: %s", reason)
                 b._notes["refusal"] = reason or None
         sent = time.monotonic()
-        await self._publish_twist(twist)
-        if self.cfg.joint_commands.enabled:
-            await self._publish_joint_goals(command)
-        moving = bool(np.any(twist))
+        await self._publish_goals(goals)
+        moving = goals.moving
         b._count("twists_sent" if moving else "zeros_sent")
         if pings:
             self.unconfirmed.append(sent)
@@ -793,26 +847,38 @@ class _Session:
                 self.unconfirmed_motion.append(sent)
             await self.conn.ping()  # its pong confirms this command arrived
 
-    async def _publish_joint_goals(self, command: WheelCommand | None) -> None:
-        wheels = self.cfg.joints.wheels
-        if command is not None:
-            steer, speed = command.steer, command.wheel_speed
-        else:
-            telemetry = self.b.latest()
-            if telemetry is None:
-                return
-            steer, speed = telemetry.steer, np.zeros(4)  # hold steering where it is, wheels stopped
-        steer_rover = self.b._joints.steer_to_rover(steer)
-        speed_rover = self.b._joints.drive_to_rover(speed)
-        for wheel, s, w in zip(wheels, steer_rover, speed_rover):
-            await self.conn.publish(wheel.steer_command_topic, {"data": float(s)})  # type: ignore[arg-type]
-            await self.conn.publish(wheel.drive_command_topic, {"data": float(w)})  # type: ignore[arg-type]
-
     # ---- drive mode ----------------------------------------------------------------------------
 
     def _rover_mode_name(self, mode: str) -> str:
         names = self.cfg.mode_service.names
         return names[mode] if mode in names else DRIVE_MODES[mode].ros_name
+
+    def _mode_gate(self, mode: str, now: float) -> str:
+        """"" when motion in `mode` may go out now; else why zeros go out instead.
+
+        A switch (mode is not the one the rover confirmed) first sends zeros until the measured
+        wheels are stopped, then calls kinematic_mode, then waits for flag true; nothing moves
+        while a call is in flight, whatever mode the commands then belong to.
+        """
+        if self.mode_task is not None and not self.mode_task.done():
+            return f"waiting for the rover to confirm mode {self.mode_requested}"
+        if mode == self.mode_confirmed:
+            self.switch_since = None
+            return ""
+        if self.switch_since is None:
+            self.switch_since = now  # this tick's zeros are the first of the switch
+        if not self._stopped_since(self.switch_since):
+            return f"waiting for the rover to stop before switching to mode {mode}"
+        self._request_mode(mode, now)
+        return f"waiting for the rover to confirm mode {mode}"
+
+    def _stopped_since(self, since: float) -> bool:
+        """Telemetry received after `since` [monotonic s] shows every wheel below
+        mode_service.stopped_wheel_rate."""
+        telemetry = self.b.latest()
+        if telemetry is None or telemetry.received <= since:
+            return False
+        return float(np.max(np.abs(telemetry.wheel_rate))) < self.cfg.mode_service.stopped_wheel_rate
 
     def _request_mode(self, mode: str, now: float) -> None:
         if self.mode_task is not None and not self.mode_task.done():
@@ -822,6 +888,7 @@ class _Session:
             retrying = b._notes["mode_requested"] == mode and b._notes["mode_error"]
         if retrying and now < self.mode_retry_at:
             return
+        self.mode_requested = mode
         b._note(mode_requested=mode)
         self.mode_task = asyncio.create_task(self._call_mode(mode), name="rover-link-mode")
 
@@ -834,6 +901,8 @@ class _Session:
             )
         except ServiceCallError as exc:
             error = f"mode {rover_name} not set: {exc}"
+            self.mode_confirmed = None  # the rover may or may not have switched: ask again before moving
+            self.b._note(mode_confirmed=None)
         else:
             flag = values.get(svc.response_field)
             if flag is True:

@@ -2,13 +2,20 @@
 
 Defaults describe the Archimede as its authors' ROS packages run it (ROVER_MODEL.md §9): body
 command `/Archimede/cmd_vel` (geometry_msgs/Twist), drive-mode service `kinematic_mode`
-(robot4ws_msgs/kinematic_mode), odometry `/Archimede/odom`, joints `/Archimede/joint_states`.
+(robot4ws_msgs/kinematic_mode), servo goals `cmd_vel_motors` (robot4ws_msgs/Dynamixel_parameters1),
+odometry `/Archimede/odom`, joints `/Archimede/joint_states`. `command.path` chooses what the link
+sends: the body twist ("twist", the default), the app's own servo goals ("servos"), or per-joint
+goals ("joints").
 
 The authors order wheels FL, FR, BL, BR and invert the right-side drive joints; the project
 orders FL, FR, RL, RR with every drive joint positive along its steering direction. The
-`joints` table maps one to the other, and this is the only place the conversion is described:
+`joints` table maps one to the other for joint_states and the per-joint goal topics, and this is
+the only place the conversion is described:
     steer_ours [rad]       = steer_sign * steer_rover + steer_offset_rad
     wheel_angle_ours [rad] = drive_sign * drive_rover   (rates likewise)
+The servo goal message is in the kinematics node's convention, which is the project's (signs as
+ours, the right-side inversion lives below it in the motor layer); only its order differs, BR,
+FR, BL, FL (rover_link.messages.servo_goals_msg).
 
 Load a file with `load_config(path)` (TOML via tomllib, or JSON); unknown keys are refused.
 """
@@ -53,8 +60,21 @@ class _Model(BaseModel):
 
 
 class CommandConfig(_Model):
-    """The body command the rover's kinematics node takes."""
+    """How the link commands the rover (`path`), and the body twist of the "twist" path.
 
+    path "twist": WheelCommand.twist on `topic` to the rover's onboard kinematics node, which
+    steers the wheels itself (SteeringCommand.BODY_TWIST); the drive mode goes to the
+    kinematic_mode service. "servos": the app's own joint goals on the servo goal topic
+    (`[servo_goals]`, robot4ws_msgs/Dynamixel_parameters1), no twist and no mode service; the
+    onboard kinematics node must not run (SteeringCommand.JOINT_GOALS). "joints": the same
+    goals as eight std_msgs/Float64 per-joint topics (`[joint_commands]`, e.g. ros_control).
+    """
+
+    path: Literal["twist", "servos", "joints"] = Field(
+        "twist",
+        description="twist: body twist to the onboard kinematics node; servos: the app's joint goals on "
+        "cmd_vel_motors (stop the onboard node); joints: the app's joint goals on per-joint topics",
+    )
     topic: str = Field("/Archimede/cmd_vel", description="body twist topic")
     type: str = Field("geometry_msgs/Twist", description="message type when not stamped")
     stamped: bool = Field(
@@ -64,7 +84,7 @@ class CommandConfig(_Model):
     )
     stamped_type: str = Field("geometry_msgs/TwistStamped", description="message type when stamped")
     frame_id: str = Field("base_link", description="header.frame_id of stamped commands")
-    rate_hz: float = Field(20.0, gt=1.0, le=100.0, description="publish rate while armed [Hz]")
+    rate_hz: float = Field(20.0, gt=1.0, le=100.0, description="publish rate while armed, on every path [Hz]")
 
     @field_validator("type", "stamped_type")
     @classmethod
@@ -95,6 +115,13 @@ class ModeServiceConfig(_Model):
     )
     timeout_s: float = Field(2.0, gt=0.0, le=30.0, description="service call timeout [s]")
     retry_s: float = Field(1.0, gt=0.0, le=30.0, description="wait before retrying a refused mode [s]")
+    stopped_wheel_rate: float = Field(
+        0.05,
+        gt=0.0,
+        le=1.0,
+        description="a mode switch sends zero twists until every measured drive-wheel rate is below this, "
+        "then calls the service: never while the rover moves [rad/s]",
+    )
 
     @field_validator("type")
     @classmethod
@@ -211,12 +238,56 @@ class JointsConfig(_Model):
         return self
 
 
-class JointCommandConfig(_Model):
-    """Optional per-joint goals (e.g. ros_control position/velocity controllers)."""
+class ServoGoalsConfig(_Model):
+    """The servo goal topic of command.path = "servos": the authors' cmd_vel_motors, which their
+    kinematics node otherwise publishes at 10 Hz (it must be stopped for this path)."""
 
-    enabled: bool = Field(False, description="publish per-joint goals on the joints' command topics")
+    topic: str = Field("cmd_vel_motors", description="servo goal topic (relative names resolve in rosbridge's /)")
+    type: str = Field("robot4ws_msgs/Dynamixel_parameters1", description="servo goal message type")
+    frame_id: str = Field(
+        "archimede_teleop",
+        min_length=1,
+        description="header.frame_id of the link's goals; goals with another frame_id come from another "
+        "publisher (the onboard kinematics node)",
+    )
+    watch_other_publishers: bool = Field(
+        True,
+        description="subscribe to the servo topic and refuse to drive while another node publishes on it",
+    )
+    other_publisher_hold_s: float = Field(
+        1.0,
+        gt=0.0,
+        le=10.0,
+        description="after another publisher's last goals, motion stays refused this long [s]",
+    )
+
+    @field_validator("type")
+    @classmethod
+    def _type(cls, value: str) -> str:
+        return _check_type(value, "servo goal type")
+
+    @field_validator("topic")
+    @classmethod
+    def _topic(cls, value: str) -> str:
+        return _check_name(value, "servo goal topic")
+
+
+class JointCommandConfig(_Model):
+    """Per-joint goals of command.path = "joints" (e.g. ros_control position/velocity controllers),
+    on the joints' steer_command_topic / drive_command_topic, in the rover's joint convention."""
+
     steer_type: str = Field("std_msgs/Float64", description="steering goal type (a 'data' float) [rad]")
     drive_type: str = Field("std_msgs/Float64", description="wheel speed goal type (a 'data' float) [rad/s]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _moved(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "enabled" in data:
+            raise ValueError(
+                'joint_commands.enabled is gone: set command.path = "joints" to send per-joint goals '
+                "(they now replace the twist instead of going out beside it)"
+            )
+        return data
 
     @field_validator("steer_type", "drive_type")
     @classmethod
@@ -309,6 +380,7 @@ class RoverLinkConfig(_Model):
     mocap: SubscriptionConfig = Field(default_factory=_mocap_default)
     estop: EstopConfig = Field(default_factory=EstopConfig)
     joints: JointsConfig = Field(default_factory=JointsConfig)
+    servo_goals: ServoGoalsConfig = Field(default_factory=ServoGoalsConfig)
     joint_commands: JointCommandConfig = Field(default_factory=JointCommandConfig)
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
     connection: ConnectionConfig = Field(default_factory=ConnectionConfig)
@@ -348,7 +420,7 @@ class RoverLinkConfig(_Model):
                         f"{what} {type_name!r}: ROS 1 rosbridge wants pkg/Type; drop the msg/ or srv/ part "
                         "or set ros_version = 2"
                     )
-        if self.joint_commands.enabled:
+        if self.command.path == "joints":
             missing = [
                 f"joints.{wheel}.{field}"
                 for wheel, joints in zip(("fl", "fr", "rl", "rr"), self.joints.wheels)
@@ -356,7 +428,7 @@ class RoverLinkConfig(_Model):
                 if getattr(joints, field) is None
             ]
             if missing:
-                raise ValueError(f"joint_commands.enabled needs every command topic; missing {missing}")
+                raise ValueError(f'command.path = "joints" needs every joint command topic; missing {missing}')
         return self
 
     def all_types(self) -> dict[str, str]:
@@ -369,6 +441,7 @@ class RoverLinkConfig(_Model):
             "odom.type": self.odom.type,
             "mocap.type": self.mocap.type,
             "estop.type": self.estop.type,
+            "servo_goals.type": self.servo_goals.type,
             "joint_commands.steer_type": self.joint_commands.steer_type,
             "joint_commands.drive_type": self.joint_commands.drive_type,
         }

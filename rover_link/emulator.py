@@ -11,12 +11,16 @@ messages (level error by default) for bad JSON, unknown ops, bad type strings, t
 unknown topics and services. ROS 1 mode wants pkg/Type and {secs, nsecs}; ROS 2 mode also takes
 pkg/msg/Type and uses {sec, nanosec}.
 
-The fake rover speaks the AUTHORS' conventions (ROVER_MODEL.md §9), written down here and not
-imported from the client: joints Archimede_{fl,fr,bl,br}_{steer,drive}_joint published in motor
-order BR, FR, BL, FL, right-side drive joints sign-inverted, mode names as the authors spell them.
-It integrates the last /Archimede/cmd_vel through kinematics.solve, stops by itself when no
-command arrived for command_timeout_s (0.5 s), drops TwistStamped commands older than that, and
-latches on an optional std_msgs/Bool e-stop topic.
+The fake rover (emulator_rover.FakeRover) speaks the AUTHORS' conventions (ROVER_MODEL.md §9),
+written down there and not imported from the client: joints Archimede_{fl,fr,bl,br}_{steer,drive}_joint
+published in motor order BR, FR, BL, FL, right-side drive joints sign-inverted, mode names as the
+authors spell them. It takes /Archimede/cmd_vel through a model of the authors' onboard
+kinematics node (which homes the steering on a zero twist and publishes its goals on
+cmd_vel_motors at 10 Hz), or servo goals on cmd_vel_motors from a client (robot4ws_msgs/
+Dynamixel_parameters1; `onboard_kinematics=False` stops the node). The steering slews at the
+servos' rate limit; the body moves by the actual steering and wheel speeds. It stops by itself
+when no command arrived for command_timeout_s (0.5 s), drops TwistStamped commands older than
+that, and latches on an optional std_msgs/Bool e-stop topic.
 
 Faults (emulator_link.FaultyLink): freeze, delay, slow consumer, drop, restart; plus corrupt
 telemetry and raw injected frames. Use them from Python (RosbridgeEmulator methods) or over the
@@ -43,31 +47,34 @@ import threading
 import time
 from typing import Any, Callable
 
-import numpy as np
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
-from kinematics import RoverGeometry, solve
+from kinematics.geometry import ARCHIMEDE_SERVO_SPEED
 from rover_link import emulator_schema as schema
 from rover_link.emulator_link import FaultyLink
+from rover_link.emulator_rover import (
+    AUTHORS_MODES,
+    CORRUPTIONS,
+    CommandUse,
+    FakeRover,
+    ModeCall,
+    RoverSnapshot,
+    ServoGoals,
+)
 
-#: The authors' mode names (ROVER_MODEL.md §5, in brackets) -> the kinematics mode used to solve.
-AUTHORS_MODES: dict[str, str] = {
-    "car_like": "car_like",
-    "symmetric_ackermann": "symmetric_ackermann",
-    "in_place_rotation": "in_place",
-    "lateral_drive": "lateral",
-    "parallel_ackermann": "parallel",
-    "outer_ackermann": "outer_ackermann",
-    "inner_ackermann": "inner_ackermann",
-    "full_ackermann": "general_ackermann",
-}
-#: The authors' motor order and wheel names; index into the project's FL, FR, RL, RR.
-AUTHORS_ORDER: tuple[tuple[str, int], ...] = (("br", 3), ("fr", 1), ("bl", 2), ("fl", 0))
-#: Their Gazebo model inverts the right-side drive joints (indexed FL, FR, RL, RR).
-AUTHORS_DRIVE_SIGN = np.array([1.0, -1.0, 1.0, -1.0])
-#: Corruptions the rover can apply to its joint_states (corrupt_telemetry).
-CORRUPTIONS = ("nan", "missing_joint", "short_arrays", "strings", "not_an_object")
+__all__ = [
+    "AUTHORS_MODES",
+    "CORRUPTIONS",
+    "CommandUse",
+    "EmulatorConfig",
+    "ModeCall",
+    "Received",
+    "RosbridgeEmulator",
+    "RoverSnapshot",
+    "ServoGoals",
+]
+
 #: The emulator's WebSocket server log. Faults make handshakes fail on purpose, which websockets
 #: reports at ERROR with a traceback; only real trouble (CRITICAL) is worth showing.
 _WS_LOG = logging.getLogger("rover_link.emulator.websockets")
@@ -99,14 +106,27 @@ class EmulatorConfig:
     #: The rover's odometry reads this fraction of the true distance, so truth != odometry.
     odom_scale: float = 0.98
     wheel_set: str = "low_grousers"
+    #: The servo goal topic (robot4ws_msgs/Dynamixel_parameters1), written by the node or a client.
+    servo_topic: str = "/cmd_vel_motors"
+    #: Run the authors' onboard kinematics node (cmd_vel subscriber, kinematic_mode service,
+    #: cmd_vel_motors publisher at onboard_hz). False: only a client's servo goals move the rover.
+    onboard_kinematics: bool = True
+    onboard_hz: float = 10.0
+    #: Steering slew limit [rad/s]: the XM430-W350's no-load speed at 12 V.
+    steer_rate: float = ARCHIMEDE_SERVO_SPEED
+    #: Drive-wheel acceleration limit [rad/s^2]; None: the wheels follow their goal at once.
+    wheel_accel: float | None = None
 
     def __post_init__(self) -> None:
         if self.ros_version not in (1, 2):
             raise ValueError(f"ros_version must be 1 or 2, got {self.ros_version}")
         if self.initial_mode not in AUTHORS_MODES:
             raise ValueError(f"initial_mode {self.initial_mode!r} is not one of {sorted(AUTHORS_MODES)}")
-        if not self.command_timeout_s > 0:
-            raise ValueError(f"command_timeout_s must be > 0 s, got {self.command_timeout_s}")
+        for name in ("command_timeout_s", "onboard_hz", "steer_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.wheel_accel is not None and not self.wheel_accel > 0:
+            raise ValueError(f"wheel_accel must be > 0 rad/s^2 or None (instant), got {self.wheel_accel}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,49 +164,14 @@ class Sent:
     t: float
 
 
-@dataclasses.dataclass(frozen=True)
-class CommandUse:
-    """A cmd_vel the rover acted on (accepted) or refused (dropped, with the reason)."""
-
-    twist: tuple[float, float, float]
-    delivered: float
-    accepted: bool
-    reason: str = ""
-
-
-@dataclasses.dataclass(frozen=True)
-class RoverSnapshot:
-    """The fake rover's true state, in the project's convention (FL, FR, RL, RR)."""
-
-    t: float
-    pose: tuple[float, float, float]  # true x [m], y [m], yaw [rad]
-    odom_pose: tuple[float, float, float]  # what its odometry says
-    twist: tuple[float, float, float]  # achieved body twist now
-    steer: tuple[float, ...]
-    wheel_speed: tuple[float, ...]
-    wheel_angle: tuple[float, ...]
-    mode: str  # the authors' name
-    estopped: bool
-    command_age: float | None  # since the last accepted command [s]
-
-    @property
-    def moving(self) -> bool:
-        return any(abs(v) > 1e-9 for v in self.twist)
-
-
-def _resolve(name: Any) -> str:
-    """Relative names resolve in the root namespace, as for a rosbridge node at /."""
-    if not isinstance(name, str) or not name:
-        raise schema.SchemaError(f"expected a topic or service name, got {name!r}")
-    return name if name.startswith("/") else "/" + name
-
-
 class _Subscription:
     """rosbridge's message handlers: plain, throttled (drops), or queued (keeps the newest)."""
 
-    def __init__(self, client: "_Client", topic: str, throttle_ms: int, queue_length: int) -> None:
+    def __init__(self, client: "_Client", topic: str, throttle_ms: int, queue_length: int, wire_topic: str) -> None:
         self.client = client
         self.topic = topic
+        #: The topic as the client spelled it: rosbridge's outgoing publish ops carry that string.
+        self.wire_topic = wire_topic
         self.throttle = throttle_ms / 1000.0
         self.queue: collections.deque[str] = collections.deque(maxlen=max(queue_length, 1))
         self.queued = queue_length > 0
@@ -343,7 +328,7 @@ class _Bridge:
         client.level = level
 
     def _op_advertise(self, client: _Client, message: dict[str, Any], _: float) -> None:
-        topic = _resolve(message.get("topic"))
+        topic = schema.resolve(message.get("topic"))
         wanted = schema.canonical_type(message.get("type"), self.cfg.ros_version)
         known = self.topic_type(topic)
         if known is not None and known != wanted:
@@ -353,10 +338,10 @@ class _Bridge:
         client.advertised[topic] = wanted
 
     def _op_unadvertise(self, client: _Client, message: dict[str, Any], _: float) -> None:
-        client.advertised.pop(_resolve(message.get("topic")), None)
+        client.advertised.pop(schema.resolve(message.get("topic")), None)
 
     def _op_publish(self, client: _Client, message: dict[str, Any], delivered: float) -> None:
-        topic = _resolve(message.get("topic"))
+        topic = schema.resolve(message.get("topic"))
         type_name = client.advertised.get(topic) or self.topic_type(topic)
         if type_name is None:
             raise schema.SchemaError(f"Cannot infer topic type for topic {topic} as it is not yet advertised")
@@ -367,7 +352,7 @@ class _Bridge:
         self.fan_out(topic, msg)
 
     def _op_subscribe(self, client: _Client, message: dict[str, Any], _: float) -> None:
-        topic = _resolve(message.get("topic"))
+        topic = schema.resolve(message.get("topic"))
         known = self.topic_type(topic)
         if message.get("type") is not None:
             wanted = schema.canonical_type(message["type"], self.cfg.ros_version)
@@ -388,16 +373,16 @@ class _Bridge:
         old = client.subscriptions.pop(topic, None)
         if old is not None:
             old.close()
-        client.subscriptions[topic] = _Subscription(client, topic, throttle, queue_length)
+        client.subscriptions[topic] = _Subscription(client, topic, throttle, queue_length, message["topic"])
 
     def _op_unsubscribe(self, client: _Client, message: dict[str, Any], _: float) -> None:
-        sub = client.subscriptions.pop(_resolve(message.get("topic")), None)
+        sub = client.subscriptions.pop(schema.resolve(message.get("topic")), None)
         if sub is not None:
             sub.close()
 
     def _op_call_service(self, client: _Client, message: dict[str, Any], _: float) -> None:
         op_id = message.get("id")
-        service = _resolve(message.get("service"))
+        service = schema.resolve(message.get("service"))
         entry = self.services.get(service)
 
         def fail(text: str) -> None:
@@ -434,207 +419,10 @@ class _Bridge:
         if text is None:
             text = json.dumps({"op": "publish", "topic": topic, "msg": msg})
         for sub in subs:
-            sub.offer(text)
-
-
-class _FakeRover:
-    """A four-wheel-steering rover that follows cmd_vel with its own command timeout."""
-
-    def __init__(self, emulator: "RosbridgeEmulator", bridge: _Bridge) -> None:
-        self.emulator = emulator
-        self.cfg = cfg = emulator.config
-        self.bridge = bridge
-        self.geometry = RoverGeometry.archimede(wheel_set=cfg.wheel_set)
-        self.pose = np.zeros(3)  # true x, y, yaw
-        self.odom_pose = np.zeros(3)
-        self.steer = np.zeros(4)
-        self.wheel_speed = np.zeros(4)
-        self.wheel_angle = np.zeros(4)
-        self.twist = np.zeros(3)
-        self.mode = cfg.initial_mode
-        self.estopped = False
-        self.command = np.zeros(3)
-        self.command_at: float | None = None
-        self.corruption: str | None = None
-        self._solved_for: tuple[str, tuple[float, ...]] | None = None
-        self._seq = 0
-        cmd_type = schema.canonical_type(cfg.cmd_vel_type, cfg.ros_version)
-        self._stamped = cmd_type == "geometry_msgs/TwistStamped"
-        bridge.rover_topics[_resolve(cfg.cmd_vel_topic)] = cmd_type
-        bridge.rover_inputs[_resolve(cfg.cmd_vel_topic)] = self._on_cmd_vel
-        bridge.rover_topics[_resolve(cfg.odom_topic)] = "nav_msgs/Odometry"
-        bridge.rover_topics[_resolve(cfg.joint_states_topic)] = "sensor_msgs/JointState"
-        if cfg.mocap_topic:
-            bridge.rover_topics[_resolve(cfg.mocap_topic)] = "geometry_msgs/PoseStamped"
-        if cfg.estop_topic:
-            bridge.rover_topics[_resolve(cfg.estop_topic)] = "std_msgs/Bool"
-            bridge.rover_inputs[_resolve(cfg.estop_topic)] = self._on_estop
-        bridge.services[_resolve(cfg.mode_service)] = ("robot4ws_msgs/kinematic_mode", self._on_mode)
-
-    # ---- inputs ----------------------------------------------------------------------------
-
-    def _on_cmd_vel(self, msg: dict[str, Any], delivered: float) -> None:
-        twist_msg = msg["twist"] if self._stamped else msg
-        twist = np.array([twist_msg["linear"]["x"], twist_msg["linear"]["y"], twist_msg["angular"]["z"]])
-        values = tuple(float(v) for v in twist)
-        if self._stamped:
-            stamp = msg["header"]["stamp"]
-            seconds = sum(float(v) * (1e-9 if k in ("nsecs", "nanosec") else 1.0) for k, v in stamp.items())
-            late = time.time() - seconds
-            if late > self.cfg.command_timeout_s:
-                self.emulator._record_use(CommandUse(values, delivered, False, f"stamp {late:.3f} s old"))
-                return
-        if not np.all(np.isfinite(twist)):
-            self.emulator._record_use(CommandUse(values, delivered, False, "non-finite"))
-            return
-        if self.estopped:
-            self.emulator._record_use(CommandUse(values, delivered, False, "e-stopped"))
-            return
-        self.command = twist
-        self.command_at = delivered
-        self.emulator._record_use(CommandUse(values, delivered, True))
-
-    def reboot(self) -> None:
-        """Forget everything but the pose, as a rover whose software restarted."""
-        self.estopped = False
-        self.command = np.zeros(3)
-        self.command_at = None
-        self.mode = self.cfg.initial_mode
-        self._solved_for = None
-
-    def _on_estop(self, msg: dict[str, Any], _: float) -> None:
-        self.estopped = bool(msg["data"])
-        if self.estopped:
-            self.command = np.zeros(3)
-
-    def _on_mode(self, request: dict[str, Any]) -> dict[str, Any]:
-        name = request["requested_kinematic_mode"]
-        if name not in AUTHORS_MODES:
-            return {"flag": False}
-        self.mode = name
-        self._solved_for = None
-        return {"flag": True}
-
-    # ---- the loop ----------------------------------------------------------------------------
-
-    def _active_command(self, now: float) -> np.ndarray:
-        if self.estopped or self.command_at is None or now - self.command_at > self.cfg.command_timeout_s:
-            return np.zeros(3)
-        return self.command
-
-    def step(self, now: float, dt: float) -> None:
-        command = self._active_command(now)
-        key = (self.mode, tuple(command))
-        if key != self._solved_for:
-            if np.any(command):
-                sol = solve(AUTHORS_MODES[self.mode], command, self.geometry, current_steer=self.steer)
-                self.steer = sol.steer[0].copy()
-                self.wheel_speed = sol.wheel_speed[0].copy()
-                self.twist = sol.twist[0].copy()
+            if sub.wire_topic == topic:
+                sub.offer(text)
             else:
-                self.wheel_speed = np.zeros(4)
-                self.twist = np.zeros(3)
-            self._solved_for = key
-        self.wheel_angle += self.wheel_speed * dt
-        for pose, scale in ((self.pose, 1.0), (self.odom_pose, self.cfg.odom_scale)):
-            c, s = math.cos(pose[2]), math.sin(pose[2])
-            vx, vy, wz = self.twist * scale
-            pose += (c * vx - s * vy) * dt, (s * vx + c * vy) * dt, wz * dt
-
-    async def run(self) -> None:
-        cfg = self.cfg
-        period = 1.0 / cfg.physics_hz
-        due = {"joint_states": 0.0, "odom": 0.0, "mocap": 0.0}
-        rates = {"joint_states": cfg.joint_states_hz, "odom": cfg.odom_hz, "mocap": cfg.mocap_hz}
-        last = time.monotonic()
-        while True:
-            await asyncio.sleep(period)  # the rover's own control period
-            now = time.monotonic()
-            self.step(now, now - last)
-            last = now
-            for name, rate in rates.items():
-                if now >= due[name]:
-                    due[name] = now + 1.0 / rate
-                    self._publish(name)
-
-    def _stamp(self) -> dict[str, Any]:
-        self._seq += 1
-        seconds = time.time()
-        secs, nsecs = ("secs", "nsecs") if self.cfg.ros_version == 1 else ("sec", "nanosec")
-        stamp = {secs: int(seconds), nsecs: int((seconds % 1.0) * 1e9)}
-        header: dict[str, Any] = {"stamp": stamp, "frame_id": "odom"}
-        if self.cfg.ros_version == 1:
-            header["seq"] = self._seq
-        return header
-
-    def _publish(self, name: str) -> None:
-        cfg = self.cfg
-        if name == "joint_states":
-            topic, msg = cfg.joint_states_topic, self.joint_states()
-        elif name == "odom":
-            topic, msg = cfg.odom_topic, self._odometry()
-        elif cfg.mocap_topic:
-            topic, msg = cfg.mocap_topic, {"header": self._stamp(), "pose": _pose_msg(self.pose)}
-        else:
-            return
-        self.bridge.fan_out(_resolve(topic), msg)
-
-    def joint_states(self) -> Any:
-        names: list[str] = []
-        position: list[float] = []
-        velocity: list[float] = []
-        for theirs, ours in AUTHORS_ORDER:
-            names += [f"Archimede_{theirs}_steer_joint", f"Archimede_{theirs}_drive_joint"]
-            position += [float(self.steer[ours]), float(AUTHORS_DRIVE_SIGN[ours] * self.wheel_angle[ours])]
-            velocity += [0.0, float(AUTHORS_DRIVE_SIGN[ours] * self.wheel_speed[ours])]
-        header = self._stamp()
-        header["frame_id"] = ""
-        msg: Any = {"header": header, "name": names, "position": position, "velocity": velocity, "effort": []}
-        if self.corruption == "nan":
-            msg["position"][0] = float("nan")
-        elif self.corruption == "missing_joint":
-            msg = {**msg, "name": names[1:], "position": position[1:], "velocity": velocity[1:]}
-        elif self.corruption == "short_arrays":
-            msg["position"] = position[:3]
-        elif self.corruption == "strings":
-            msg["position"] = [str(v) for v in position]
-        elif self.corruption == "not_an_object":
-            msg = [names, position]
-        return msg
-
-    def _odometry(self) -> dict[str, Any]:
-        vx, vy, wz = (float(v) * self.cfg.odom_scale for v in self.twist)
-        return {
-            "header": self._stamp(),
-            "child_frame_id": "base_link",
-            "pose": {"pose": _pose_msg(self.odom_pose), "covariance": [0.0] * 36},
-            "twist": {
-                "twist": {"linear": {"x": vx, "y": vy, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": wz}},
-                "covariance": [0.0] * 36,
-            },
-        }
-
-    def snapshot(self, now: float) -> RoverSnapshot:
-        return RoverSnapshot(
-            t=now,
-            pose=tuple(float(v) for v in self.pose),  # type: ignore[arg-type]
-            odom_pose=tuple(float(v) for v in self.odom_pose),  # type: ignore[arg-type]
-            twist=tuple(float(v) for v in self.twist),  # type: ignore[arg-type]
-            steer=tuple(float(v) for v in self.steer),
-            wheel_speed=tuple(float(v) for v in self.wheel_speed),
-            wheel_angle=tuple(float(v) for v in self.wheel_angle),
-            mode=self.mode,
-            estopped=self.estopped,
-            command_age=None if self.command_at is None else now - self.command_at,
-        )
-
-
-def _pose_msg(pose: np.ndarray) -> dict[str, Any]:
-    x, y, yaw = (float(v) for v in pose)
-    return {
-        "position": {"x": x, "y": y, "z": 0.0},
-        "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2.0), "w": math.cos(yaw / 2.0)},
-    }
+                sub.offer(json.dumps({"op": "publish", "topic": sub.wire_topic, "msg": msg}))
 
 
 class RosbridgeEmulator:
@@ -650,10 +438,12 @@ class RosbridgeEmulator:
         self._statuses: list[StatusSent] = []
         self._sent: list[Sent] = []
         self._uses: list[CommandUse] = []
+        self._servo_goals: list[ServoGoals] = []
+        self._mode_calls: list[ModeCall] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._bridge: _Bridge | None = None
-        self._rover: _FakeRover | None = None
+        self._rover: FakeRover | None = None
         self._server: Any = None
         self._tasks: list[asyncio.Task[Any]] = []
 
@@ -664,7 +454,7 @@ class RosbridgeEmulator:
         self._loop = asyncio.get_running_loop()
         _WS_LOG.setLevel(logging.CRITICAL)
         self._bridge = _Bridge(self)
-        self._rover = _FakeRover(self, self._bridge)
+        self._rover = FakeRover(self, self._bridge)
         self._server = await serve(
             self._bridge.handle,
             "127.0.0.1",
@@ -823,7 +613,7 @@ class RosbridgeEmulator:
 
     def publish_as_rover(self, topic: str, msg: Any) -> None:
         """Publish an arbitrary message (no validation) on a topic, as the rover's side."""
-        name = _resolve(topic)
+        name = schema.resolve(topic)
         text = json.dumps({"op": "publish", "topic": name, "msg": msg})
         self._call(lambda: self._bridge_().fan_out(name, msg, text))
 
@@ -857,6 +647,22 @@ class RosbridgeEmulator:
         with self._lock:
             return list(self._uses)
 
+    def servo_commands(self) -> list[Received]:
+        """Every servo-goal publish (cmd_vel_motors) a client sent that reached the rover."""
+        topic = schema.resolve(self.config.servo_topic)
+        return [r for r in self.received("publish") if r.name and schema.resolve(r.name) == topic]
+
+    def servo_goals(self, source: str | None = None) -> list[ServoGoals]:
+        """Goals that reached the servos, oldest first: source "onboard" (the kinematics node's
+        10 Hz output), "client", or None for both."""
+        with self._lock:
+            return [g for g in self._servo_goals if source is None or g.source == source]
+
+    def mode_calls(self) -> list[ModeCall]:
+        """Every kinematic_mode call the rover handled, with its true state at the time."""
+        with self._lock:
+            return list(self._mode_calls)
+
     def statuses(self) -> list[StatusSent]:
         with self._lock:
             return list(self._statuses)
@@ -871,6 +677,8 @@ class RosbridgeEmulator:
             self._statuses.clear()
             self._sent.clear()
             self._uses.clear()
+            self._servo_goals.clear()
+            self._mode_calls.clear()
 
     def _record(self, item: Received) -> None:
         with self._lock:
@@ -888,6 +696,14 @@ class RosbridgeEmulator:
         with self._lock:
             self._uses.append(item)
 
+    def _record_servo_goals(self, item: ServoGoals) -> None:
+        with self._lock:
+            self._servo_goals.append(item)
+
+    def _record_mode_call(self, item: ModeCall) -> None:
+        with self._lock:
+            self._mode_calls.append(item)
+
     def _link(self) -> FaultyLink:
         if self.link is None:
             raise RuntimeError("emulator not started")
@@ -898,7 +714,7 @@ class RosbridgeEmulator:
             raise RuntimeError("emulator not started")
         return self._bridge
 
-    def _rover_(self) -> _FakeRover:
+    def _rover_(self) -> FakeRover:
         if self._rover is None:
             raise RuntimeError("emulator not started")
         return self._rover
@@ -937,9 +753,15 @@ def _control(emulator: RosbridgeEmulator, request: dict[str, Any]) -> dict[str, 
     elif cmd == "commands":
         uses = emulator.command_uses()
         return {"ok": True, "commands": [dataclasses.asdict(u) for u in uses[-int(request.get("last", 50)) :]]}
+    elif cmd == "servo_goals":
+        goals = emulator.servo_goals(request.get("source"))
+        return {"ok": True, "servo_goals": [dataclasses.asdict(g) for g in goals[-int(request.get("last", 50)) :]]}
+    elif cmd == "mode_calls":
+        return {"ok": True, "mode_calls": [dataclasses.asdict(c) for c in emulator.mode_calls()]}
     else:
         raise ValueError(
-            f"unknown cmd {cmd!r}; use freeze, unfreeze, delay, slow, drop, restart, corrupt, inject, state, commands"
+            f"unknown cmd {cmd!r}; use freeze, unfreeze, delay, slow, drop, restart, corrupt, inject, state, "
+            "commands, servo_goals, mode_calls"
         )
     return {"ok": True}
 
@@ -970,6 +792,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cmd-vel-type", default="geometry_msgs/Twist")
     parser.add_argument("--mocap-topic", default=None, help="publish ground truth (PoseStamped) here")
     parser.add_argument("--estop-topic", default=None, help="accept std_msgs/Bool e-stop here")
+    parser.add_argument(
+        "--no-onboard-kinematics",
+        action="store_true",
+        help="stop the authors' kinematics node: only servo goals on cmd_vel_motors move the rover "
+        "(the link's command.path = \"servos\")",
+    )
+    parser.add_argument("--steer-rate", type=float, default=ARCHIMEDE_SERVO_SPEED, help="steering slew limit [rad/s]")
+    parser.add_argument(
+        "--wheel-accel", type=float, default=None, help="drive-wheel acceleration limit [rad/s^2] (default: instant)"
+    )
     args = parser.parse_args(argv)
     config = EmulatorConfig(
         port=args.port,
@@ -977,6 +809,9 @@ def main(argv: list[str] | None = None) -> int:
         cmd_vel_type=args.cmd_vel_type,
         mocap_topic=args.mocap_topic,
         estop_topic=args.estop_topic,
+        onboard_kinematics=not args.no_onboard_kinematics,
+        steer_rate=args.steer_rate,
+        wheel_accel=args.wheel_accel,
     )
 
     async def run() -> None:

@@ -41,6 +41,16 @@ _MESSAGES: dict[str, dict[str, str]] = {
         "velocity": "float64[]",
         "effort": "float64[]",
     },
+    # The authors' servo goals (cmd_vel_motors): One..Four_Primary wheel speeds [rad/s], Five..Eight
+    # steering angles [rad], each in motor order BR, FR, BL, FL; the *_Secondary fields unused (0).
+    "robot4ws_msgs/Dynamixel_parameters1": {
+        "header": "std_msgs/Header",
+        **{
+            f"{number}_{part}": _FLOAT
+            for number in ("One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight")
+            for part in ("Primary", "Secondary")
+        },
+    },
     "std_msgs/Bool": {"data": _BOOL},
     "std_msgs/Float64": {"data": _FLOAT},
     "std_msgs/String": {"data": _STRING},
@@ -60,6 +70,14 @@ SERVICES: dict[str, tuple[dict[str, str], dict[str, str]]] = {
 
 class SchemaError(ValueError):
     """What rosbridge would report for a bad type string or message."""
+
+
+def resolve(name: Any) -> str:
+    """A topic or service name as the bridge keys it: relative names resolve in the root
+    namespace, as for a rosbridge node at /."""
+    if not isinstance(name, str) or not name:
+        raise SchemaError(f"expected a topic or service name, got {name!r}")
+    return name if name.startswith("/") else "/" + name
 
 
 def canonical_type(type_name: Any, ros_version: int, kind: str = "msg") -> str:

@@ -83,6 +83,63 @@ def twist_stamped_msg(twist: np.ndarray, seconds: float, frame_id: str, ros_vers
     return {"header": header(seconds, frame_id, ros_version), "twist": twist_msg(twist)}
 
 
+#: robot4ws_msgs/Dynamixel_parameters1, the authors' servo goals (cmd_vel_motors): the wheel
+#: speeds in One..Four_Primary and the steering angles in Five..Eight_Primary, each slot in motor
+#: order BR, FR, BL, FL; the *_Secondary fields are unused and sent as 0. SERVO_MOTOR_ORDER is
+#: the project index (FL, FR, RL, RR) behind each motor slot.
+SERVO_MOTOR_ORDER = (3, 1, 2, 0)
+SERVO_SPEED_FIELDS = ("One_Primary", "Two_Primary", "Three_Primary", "Four_Primary")
+SERVO_STEER_FIELDS = ("Five_Primary", "Six_Primary", "Seven_Primary", "Eight_Primary")
+_SERVO_UNUSED_FIELDS = tuple(f.replace("Primary", "Secondary") for f in SERVO_SPEED_FIELDS + SERVO_STEER_FIELDS)
+
+
+def servo_goals_msg(
+    steer: np.ndarray, wheel_speed: np.ndarray, seconds: float, frame_id: str, ros_version: int
+) -> dict[str, Any]:
+    """Project goals -> robot4ws_msgs/Dynamixel_parameters1.
+
+    steer: (4,) FL, FR, RL, RR [rad], CCW positive, 0 straight ahead; wheel_speed: (4,) [rad/s],
+    positive rolls along the steering direction. Both go out in the project's sign convention,
+    which is the authors' kinematics-node convention for this message (their right-side drive
+    inversion lives in the motor layer, not here): only the order changes, to BR, FR, BL, FL.
+    """
+    steer = np.asarray(steer, dtype=float).reshape(-1)
+    wheel_speed = np.asarray(wheel_speed, dtype=float).reshape(-1)
+    if steer.shape != (4,) or wheel_speed.shape != (4,):
+        raise ValueError(
+            f"steer and wheel_speed must have 4 values (FL, FR, RL, RR), got {steer.shape}, {wheel_speed.shape}"
+        )
+    msg: dict[str, Any] = {"header": header(seconds, frame_id, ros_version)}
+    for ours, speed_field, steer_field in zip(SERVO_MOTOR_ORDER, SERVO_SPEED_FIELDS, SERVO_STEER_FIELDS):
+        msg[speed_field] = float(wheel_speed[ours])
+        msg[steer_field] = float(steer[ours])
+    for field in _SERVO_UNUSED_FIELDS:
+        msg[field] = 0.0
+    return msg
+
+
+@dataclasses.dataclass(frozen=True)
+class ServoGoalsSample:
+    """One Dynamixel_parameters1 message in the project's order FL, FR, RL, RR."""
+
+    stamp: float  # header stamp [s] (the sender's clock)
+    frame_id: str  # header.frame_id: tells the link's own goals from another publisher's
+    steer: np.ndarray  # (4,) [rad]
+    wheel_speed: np.ndarray  # (4,) [rad/s]
+
+
+def parse_servo_goals(msg: Any) -> ServoGoalsSample:
+    """robot4ws_msgs/Dynamixel_parameters1 -> ServoGoalsSample (raises MessageError)."""
+    frame_id = _field(msg, "header.frame_id")
+    if not isinstance(frame_id, str):
+        raise MessageError(f"header.frame_id must be a string, got {frame_id!r}")
+    steer, speed = np.zeros(4), np.zeros(4)
+    for ours, speed_field, steer_field in zip(SERVO_MOTOR_ORDER, SERVO_SPEED_FIELDS, SERVO_STEER_FIELDS):
+        speed[ours] = _number(_field(msg, speed_field), speed_field)
+        steer[ours] = _number(_field(msg, steer_field), steer_field)
+    return ServoGoalsSample(stamp_of(msg), frame_id, steer, speed)
+
+
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 

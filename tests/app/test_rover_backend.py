@@ -1,10 +1,11 @@
 """`archimede serve --backend rover` against the project's rosbridge emulator (the real rover
-is the one thing tests stand in for): arming, driving, a frozen link faulting the loop, and the
-e-stop going through the link's own latch and e-stop topic."""
+is the one thing tests stand in for): arming, driving, a frozen link faulting the loop, the
+e-stop going through the link's own latch and e-stop topic, and an arc on both command paths."""
 
 from __future__ import annotations
 
 import json
+import math
 import socket
 import time
 
@@ -100,3 +101,44 @@ def test_estop_latches_the_links_own_estop_and_a_refused_arm_says_why(rover_srv,
     client.wait_state(lambda s: s["backend"]["armed"])
     with client.hold(vx=0.2):
         client.wait_state(lambda s: s["phase"] == "drive" and s["twist"]["vx"] > 0.0)
+
+
+#: Each command path: the emulator's options and the link configuration that selects it.
+PATHS = {
+    "twist": ((), ""),
+    "servos": (("--no-onboard-kinematics",), '[command]\npath = "servos"\n'),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(PATHS))
+def path_rig(request, run_emulator, launch, tmp_path_factory):
+    emulator_args, link_config = PATHS[request.param]
+    with run_emulator("--control-port", "0", *emulator_args) as info:
+        config = tmp_path_factory.mktemp(f"rover_{request.param}") / "link.toml"
+        config.write_text(link_config)
+        server = launch("--backend", "rover", "--rover-url", info["url"], "--rover-config", str(config))
+        try:
+            yield request.param, info, server
+        finally:
+            server.stop()
+
+
+def test_symmetric_arc_leaves_resteer_and_turns_the_rover_left(path_rig, teleop_factory):
+    """Issue 9: vx 0.2 m/s, wz 0.2 rad/s in symmetric Ackermann stayed in phase resteer over the
+    twist path. On both paths the rover must now turn about its ICR (0, 1 m)."""
+    path, emulator, server = path_rig
+    client = teleop_factory(server)
+    client.take_control()
+    client.send({"type": "mode", "mode": "symmetric_ackermann"})
+    client.send({"type": "arm"})
+    armed = client.wait_state(lambda s: s["backend"]["armed"])
+    assert armed["backend"]["details"]["command_path"] == path
+    with client.hold(vx=0.2, wz=0.2):
+        client.wait_state(lambda s: s["phase"] == "drive" and s["twist"]["wz"] > 0.1)
+        end = time.monotonic() + DEADLINE
+        while (rover := control(emulator, {"cmd": "state"})["rover"])["pose"][2] < 0.5:
+            if time.monotonic() > end:
+                raise AssertionError(f"the rover did not turn 0.5 rad on the {path} path: {rover}")
+            time.sleep(0.02)  # poll interval
+    x, y, yaw = rover["pose"]
+    assert y > 0.0 and abs(math.hypot(x, y - 1.0) - 1.0) < 0.05  # on the circle about (0, 1 m)

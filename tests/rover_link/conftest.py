@@ -85,22 +85,39 @@ class Driver:
         speed=(0.0, 0.0, 0.0, 0.0),
     ) -> None:
         self.backend = backend
-        self.twist = np.asarray(twist, dtype=float)
-        self.mode = mode
-        self.steer = np.asarray(steer, dtype=float)
-        self.speed = np.asarray(speed, dtype=float)
+        # (steer, speed, twist, mode), replaced whole so no command mixes two settings.
+        self._goal = (
+            np.asarray(steer, dtype=float),
+            np.asarray(speed, dtype=float),
+            np.asarray(twist, dtype=float),
+            mode,
+        )
         self.period = 1.0 / hz
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def set(self, twist, mode: str | None = None) -> None:
-        self.twist = np.asarray(twist, dtype=float)
-        if mode is not None:
-            self.mode = mode
+    @property
+    def twist(self) -> np.ndarray:
+        return self._goal[2]
+
+    @property
+    def mode(self) -> str | None:
+        return self._goal[3]
+
+    def set(self, twist, mode: str | None = None, steer=None, speed=None) -> None:
+        """The next commands' twist (and mode, steering goals, wheel speeds where given)."""
+        old_steer, old_speed, _, old_mode = self._goal
+        self._goal = (
+            old_steer if steer is None else np.asarray(steer, dtype=float),
+            old_speed if speed is None else np.asarray(speed, dtype=float),
+            np.asarray(twist, dtype=float),
+            old_mode if mode is None else mode,
+        )
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.backend.send(WheelCommand(self.steer, self.speed, self.twist, self.mode, time.monotonic()))
+            steer, speed, twist, mode = self._goal
+            self.backend.send(WheelCommand(steer, speed, twist, mode, time.monotonic()))
             self._stop.wait(self.period)  # the control loop's own rate
 
     def __enter__(self) -> "Driver":

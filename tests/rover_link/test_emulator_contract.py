@@ -8,6 +8,7 @@ read the emulator's record of what it sent.
 from __future__ import annotations
 
 import asyncio
+import math
 import threading
 import time
 from typing import Any, Callable, Iterator
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 import roslibpy
 
-from kinematics import DRIVE_MODES
+from kinematics import DRIVE_MODES, MODE_BY_ROS_NAME, RoverGeometry
 from rover_link.emulator import AUTHORS_MODES, RosbridgeEmulator
 from rover_link.rosbridge import RosbridgeConnection, ServiceCallError
 
@@ -190,6 +191,15 @@ def test_every_project_mode_is_accepted_by_its_ros_name(emulator, connect):
     assert set(AUTHORS_MODES) == {m.ros_name for m in DRIVE_MODES.values()}
 
 
+def test_each_rover_mode_name_maps_back_to_the_same_project_mode():
+    """The emulator's hand-written table of the authors' names and the project's modes agree in
+    both directions, and with MODE_BY_ROS_NAME."""
+    for name, mode in DRIVE_MODES.items():
+        assert AUTHORS_MODES[mode.ros_name] == name
+        assert MODE_BY_ROS_NAME[mode.ros_name] == name
+    assert len(set(AUTHORS_MODES.values())) == len(AUTHORS_MODES) == len(DRIVE_MODES)
+
+
 def test_unknown_mode_is_refused_with_flag_false(emulator, connect):
     client = connect(emulator)
     ok, values = client.call("/kinematic_mode", "robot4ws_msgs/kinematic_mode", {"requested_kinematic_mode": "warp"})
@@ -283,3 +293,24 @@ def test_project_client_surfaces_status_messages(emulator, kit):
         assert "Cannot infer topic type" in status.msg
     finally:
         client.close()
+
+
+def test_the_fake_rovers_own_kinematics_meet_the_closed_forms():
+    """ROVER_MODEL.md section 3, by hand: in-place angles -+58.40 deg with |w| = |wz| 0.42268 / r;
+    a symmetric left turn about (0, 1.5); and forward kinematics returning the twist."""
+    from rover_link.emulator_rover import node_inverse, rigid_forward
+
+    g = RoverGeometry.archimede()
+    steer, speed = node_inverse(np.array([0.0, 0.0, 0.5]), g, np.zeros(4))
+    np.testing.assert_allclose(np.degrees(steer), [-58.40, 58.40, 58.40, -58.40], atol=0.01)
+    np.testing.assert_allclose(np.abs(speed), 0.5 * 0.42268 / g.wheel_radius, rtol=1e-4)
+    wz, radius, lx, ly = 0.2, 1.5, 0.360, 0.2215
+    steer, speed = node_inverse(np.array([wz * radius, 0.0, wz]), g, np.zeros(4))
+    front_left, front_right = math.atan(lx / (radius - ly)), math.atan(lx / (radius + ly))
+    np.testing.assert_allclose(steer, [front_left, front_right, -front_left, -front_right], atol=1e-12)
+    inner, outer = math.hypot(lx, radius - ly), math.hypot(lx, radius + ly)
+    np.testing.assert_allclose(speed, wz * np.array([inner, outer, inner, outer]) / g.wheel_radius, rtol=1e-12)
+    np.testing.assert_allclose(rigid_forward(steer, speed, g), [wz * radius, 0.0, wz], atol=1e-12)
+    # A wheel at rest (the ICR on its centre) keeps the seed angle and does not roll.
+    steer, speed = node_inverse(np.array([wz * ly, -wz * lx, wz]), g, np.full(4, 0.1))
+    assert steer[0] == 0.1 and speed[0] == 0.0

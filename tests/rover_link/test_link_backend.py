@@ -189,28 +189,6 @@ def test_mocap_truth_and_rebased_rover_odometry(make_emulator, make_backend, kit
     assert telemetry.truth_pose.x == pytest.approx(1.0)  # a real rover does not teleport
 
 
-def test_joint_command_topics_carry_goals_in_the_rovers_convention(emulator, make_backend, kit):
-    topics = {
-        wheel: {
-            "steer_command_topic": f"/Archimede/{wheel}_steer/command",
-            "drive_command_topic": f"/Archimede/{wheel}_drive/command",
-        }
-        for wheel in ("fl", "fr", "rl", "rr")
-    }
-    backend = make_backend(emulator, joint_commands={"enabled": True}, joints=topics, mode_service={"enabled": False})
-    kit.connect_and_arm(backend)
-    steer, speed = np.array([0.1, 0.2, -0.1, -0.2]), np.array([1.0, 2.0, 3.0, 4.0])
-    last_rr_drive = topics["rr"]["drive_command_topic"]
-    with kit.Driver(backend, twist=(0.1, 0.0, 0.0), steer=steer, speed=speed):
-        kit.wait_rover_moving(emulator)  # the joint goals go out in the same tick as the twist
-        moved_at = time.monotonic()
-        kit.wait_until(lambda: emulator.received("publish", last_rr_drive)[-1].ingress > moved_at, what="joint goals")
-        got_steer = [emulator.received("publish", topics[w]["steer_command_topic"])[-1].msg["data"] for w in topics]
-        got_speed = [emulator.received("publish", topics[w]["drive_command_topic"])[-1].msg["data"] for w in topics]
-    assert got_steer == pytest.approx(steer.tolist())
-    assert got_speed == pytest.approx([1.0, -2.0, 3.0, -4.0])  # right-side drive joints inverted
-
-
 @pytest.mark.parametrize("ros_version", [1, 2])
 def test_stamped_commands_in_either_ros_generation(make_emulator, make_backend, kit, ros_version):
     spell = "geometry_msgs/msg/TwistStamped" if ros_version == 2 else "geometry_msgs/TwistStamped"

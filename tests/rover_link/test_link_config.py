@@ -24,6 +24,8 @@ def test_defaults_describe_the_archimede():
     assert (cfg.safety.stale_age_s, cfg.safety.lost_age_s) == (0.5, 1.0)
     assert (cfg.connection.backoff_min_s, cfg.connection.backoff_max_s) == (0.2, 3.0)
     assert cfg.mocap.topic is None and cfg.estop.topic is None
+    assert cfg.command.path == "twist"
+    assert (cfg.servo_goals.topic, cfg.servo_goals.type) == ("cmd_vel_motors", "robot4ws_msgs/Dynamixel_parameters1")
 
 
 def test_example_file_is_exactly_the_defaults():
@@ -62,7 +64,12 @@ def test_json_files_load_too(tmp_path):
         ({"command": {"rate_hz": 0}}, "rate_hz"),
         ({"joints": {"fr": {"drive_joint": "Archimede_fl_drive_joint"}}}, "unique"),
         ({"joints": {"fl": {"drive_sign": 2}}}, "drive_sign"),
-        ({"joint_commands": {"enabled": True}}, "steer_command_topic"),
+        ({"command": {"path": "joints"}}, "steer_command_topic"),
+        ({"command": {"path": "wheels"}}, "command.path"),
+        ({"joint_commands": {"enabled": True}}, 'command.path = "joints"'),
+        ({"servo_goals": {"type": "Dynamixel_parameters1"}}, "pkg/Type"),
+        ({"servo_goals": {"frame_id": ""}}, "frame_id"),
+        ({"mode_service": {"stopped_wheel_rate": 0.0}}, "stopped_wheel_rate"),
         ({"joint_states": {"topic": None}}, "joint_states.topic is required"),
         ({"connection": {"backoff_min_s": 5.0, "backoff_max_s": 1.0}}, "backoff_max_s"),
     ],

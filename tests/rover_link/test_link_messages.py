@@ -14,9 +14,11 @@ from rover_link.messages import (
     MessageError,
     parse_odometry,
     parse_pose_stamped,
+    parse_servo_goals,
     quaternion_to_rpy,
     same_type,
     sec_to_time,
+    servo_goals_msg,
     time_to_sec,
     twist_stamped_msg,
 )
@@ -139,3 +141,28 @@ def test_odometry_and_pose_stamped():
     odom["twist"]["twist"]["linear"]["x"] = math.inf
     with pytest.raises(MessageError, match="non-finite"):
         parse_odometry(odom)
+
+
+def test_servo_goals_go_out_in_motor_order_br_fr_bl_fl_with_our_signs():
+    steer = np.array([0.1, 0.2, -0.3, -0.4])  # FL, FR, RL, RR [rad]
+    speed = np.array([1.0, 2.0, 3.0, 4.0])  # [rad/s], positive along the steering direction
+    msg = servo_goals_msg(steer, speed, 12.5, "archimede_teleop", 1)
+    # One..Four: wheel speeds BR, FR, BL, FL; Five..Eight: steering BR, FR, BL, FL; no sign change.
+    assert [msg[f"{n}_Primary"] for n in ("One", "Two", "Three", "Four")] == [4.0, 2.0, 3.0, 1.0]
+    assert [msg[f"{n}_Primary"] for n in ("Five", "Six", "Seven", "Eight")] == [-0.4, 0.2, -0.3, 0.1]
+    assert all(v == 0.0 for k, v in msg.items() if k.endswith("_Secondary")) and len(msg) == 17
+    assert msg["header"]["stamp"] == {"secs": 12, "nsecs": 500_000_000}
+    assert msg["header"]["frame_id"] == "archimede_teleop"
+    sample = parse_servo_goals(msg)
+    assert np.array_equal(sample.steer, steer) and np.array_equal(sample.wheel_speed, speed)
+    assert sample.frame_id == "archimede_teleop" and sample.stamp == 12.5
+
+
+def test_servo_goals_refuse_wrong_shapes_and_malformed_messages():
+    with pytest.raises(ValueError, match="4 values"):
+        servo_goals_msg(np.zeros(3), np.zeros(4), 0.0, "x", 2)
+    msg = servo_goals_msg(np.zeros(4), np.zeros(4), 0.0, "x", 2)
+    assert set(msg["header"]["stamp"]) == {"sec", "nanosec"}
+    del msg["Six_Primary"]
+    with pytest.raises(MessageError, match="Six_Primary"):
+        parse_servo_goals(msg)
