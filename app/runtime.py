@@ -1,6 +1,7 @@
 """The long-lived parts of a server, started in order and stopped in reverse:
 backend -> control loop (with the session recorder on its tick hook) -> viser server (loopback,
-private port) -> scene and GUI -> scene thread.
+private port) -> scene and GUI -> scene thread; and the recording-analysis worker process
+(app.analysis_worker), started on the first analysis asked for and stopped first.
 
 `start()` and `stop()` block (PyBullet loading, thread joins); the lifespan runs them off the
 event loop. The scene thread calls RoverScene.update / RoverGui.update at scene_rate_hz, so viser
@@ -26,6 +27,7 @@ import viser
 from backend.interface import Backend
 from kinematics import RoverGeometry
 
+from .analysis_worker import AnalysisWorker
 from .control import ControlLoop
 from .gui import RoverGui
 from .recording import SessionRecorder
@@ -33,6 +35,7 @@ from .replay import Replay, ReplayPort, ReplayReadOnly
 from .scene import RoverScene
 from .settings import Settings
 from .state import ControlPort, RoverState
+from .viser_private import start_private_viser
 
 log = logging.getLogger(__name__)
 
@@ -112,11 +115,13 @@ class Runtime:
         self.control: ControlLoop | None = None
         self.viser: viser.ViserServer | None = None
         self.viser_port: int | None = None
+        self.viser_secret: str | None = None  # the relay's pass to the private viser port
         self.scene: RoverScene | None = None
         self.gui: RoverGui | None = None
         self._scene_stop = threading.Event()
         self._scene_thread: threading.Thread | None = None
         self.recorder = SessionRecorder(settings.recordings_dir, geometry=self.geometry)
+        self.analysis = AnalysisWorker()  # no process until the first analysis
         self.port: PortSwitch | None = None
         self._replay_lock = threading.Lock()
         # (replay or None, switch count), swapped as one object so the scene thread never sees
@@ -138,7 +143,7 @@ class Runtime:
             # viser prints its private address unconditionally; people must use /viser/ on the
             # public port instead, so the banner is swallowed.
             with contextlib.redirect_stdout(io.StringIO()):
-                self.viser = viser.ViserServer(host="127.0.0.1", port=0, label="Archimede rover", verbose=False)
+                self.viser, self.viser_secret = start_private_viser("Archimede rover")
             self.viser_port = self.viser.get_port()
             from sim.description import urdf_path
 
@@ -158,6 +163,7 @@ class Runtime:
 
     def stop(self) -> None:
         """Stop in reverse order; every step runs even if an earlier one fails. Idempotent."""
+        _quietly(self.analysis.close, "analysis.close")
         self._scene_stop.set()
         if self._scene_thread is not None:
             self._scene_thread.join(timeout=1.0)

@@ -11,6 +11,17 @@ schedule) and compute time per tick come from the server's own /api/diagnostics 
 measurement window; server CPU is utime + stime of the process over the window, as % of one
 core. `timer_baseline_ms` is a bare 100 Hz sleep loop in a separate process during the window:
 lateness there is the machine's (other load), not the server's.
+
+The analysis case (`analysis`, skipped with --analysis-s 0): a recording of --analysis-s seconds
+is synthesised with the project's own SessionRecorder (a steady arc at the control rate, the
+truth slipping behind the odometry) into the server's recordings directory. With one viewer and
+the driver as above, the loop lateness is measured over one window with nothing else running
+(`idle`), then over one window during which the recording is analysed back to back through
+GET /api/recordings/NAME/analysis (`alongside`; each analysis is forced to rebuild by moving the
+file's mtime). The analyses run in the server's analysis worker process, so `alongside` should
+differ from `idle` by what a second busy process costs the machine, not by GIL contention; the
+CPU of the server and of the worker over each window shows where the work went. The loop keeps
+the timing of its last 2048 ticks (20.48 s at 100 Hz): `loop_ticks` says what a window covers.
 """
 
 from __future__ import annotations
@@ -23,7 +34,9 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -31,9 +44,23 @@ import viser
 import websockets
 from websockets.asyncio.client import connect
 
+from app.recording import SessionRecorder
+from app.state import Phase, RoverState, WheelState
+from backend.interface import WHEEL_NAMES
+from kinematics import RoverGeometry, integrate_se2
+from kinematics.inverse import wheel_velocities
+
 #: The bench's drive values: vx = BASE + STEP * (k mod CYCLE) [m/s], distinct within a cycle.
 VX_BASE, VX_STEP, VX_CYCLE = 0.05, 0.001, 100
 START_TIMEOUT = 60.0
+#: The synthesised recording: a steady left arc [vx m/s, vy m/s, wz rad/s] between two idle
+#: stretches of SYNTH_IDLE_S [s]; the truth covers (1 - SYNTH_SLIP) of the odometry's step.
+SYNTH_TWIST = (0.3, 0.0, 0.05)
+SYNTH_IDLE_S = 1.0
+SYNTH_SLIP = 0.05
+SYNTH_WHEEL_SET = "low_grousers"
+#: How long one analysis through the API may take before the bench gives up [s].
+ANALYSIS_TIMEOUT = 300.0
 _BASELINE = """
 import json, sys, threading, time
 seconds, period = float(sys.argv[1]), 0.01
@@ -62,10 +89,58 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def start_server() -> tuple[subprocess.Popen, str, float]:
+def synthesise_recording(directory: Path, seconds: float, rate_hz: float) -> str:
+    """Write a recording of `seconds` [s] at `rate_hz` [Hz] into `directory` with the project's
+    SessionRecorder; its file name. The states are a steady arc (SYNTH_TWIST) between idle
+    stretches, with the wheels' steering and rates that realise it and a slipping truth."""
+    geometry = RoverGeometry.archimede(SYNTH_WHEEL_SET)
+    recorder = SessionRecorder(directory, geometry=geometry, fsync=False)
+    recorder.start({"session": "sim", "backend": "sim", "wheel_set": SYNTH_WHEEL_SET, "soil": None,
+                    "note": "synthesised by archimede bench latency"})
+    twist = np.array(SYNTH_TWIST)
+    velocity = wheel_velocities(twist[None, :], geometry)[0]
+    steer = np.arctan2(velocity[:, 1], velocity[:, 0])
+    rate = np.hypot(velocity[:, 0], velocity[:, 1]) / geometry.wheel_radius
+    dt = 1.0 / rate_hz
+    odometry, truth, angle, distance = np.zeros(3), np.zeros(3), np.zeros(4), 0.0
+    for k in range(round(seconds * rate_hz)):
+        t = k * dt
+        driving = SYNTH_IDLE_S <= t < seconds - SYNTH_IDLE_S
+        if driving:
+            odometry = integrate_se2(odometry, twist * dt)
+            truth = integrate_se2(truth, twist * dt * (1.0 - SYNTH_SLIP))
+            angle = angle + rate * dt
+            distance += float(np.hypot(twist[0], twist[1])) * dt * (1.0 - SYNTH_SLIP)
+        speed = rate if driving else np.zeros(4)
+        wheels = tuple(
+            WheelState(name, float(steer[i]), float(steer[i]), float(speed[i]), float(speed[i]), float(angle[i]),
+                       float(geometry.steer_limits[i, 0]), float(geometry.steer_limits[i, 1]))
+            for i, name in enumerate(WHEEL_NAMES)
+        )
+        command = tuple(float(v) for v in twist) if driving else (0.0, 0.0, 0.0)
+        icr = (0.0, float(twist[0] / twist[2]))
+        state = RoverState(
+            time=t, mode="symmetric_ackermann", policy="paper", phase=Phase.DRIVE if driving else Phase.IDLE,
+            estop=False, lease_holder="bench", command=command, twist=command, admissible=True,
+            icr_commanded=icr, icr=icr, truth_pose=(float(truth[0]), float(truth[1]), 0.0, 0.0, 0.0, float(truth[2])),
+            odometry_pose=tuple(float(v) for v in odometry), rover_odometry_pose=None, wheels=wheels,
+            backend={"name": "sim", "details": {}}, distance_travelled=distance,
+            odometry_error=float(np.hypot(*(odometry[:2] - truth[:2]))), trace_epoch=0,
+        )
+        while recorder.status()["queue_depth"] > recorder.queue_size // 2:  # let the writer keep up
+            time.sleep(0.01)
+        recorder.record(state)
+    info = recorder.stop()
+    if info is None or info.dropped:
+        raise RuntimeError(f"the synthesised recording lost ticks: {info}")
+    return info.name
+
+
+def start_server(*args: str) -> tuple[subprocess.Popen, str, float]:
+    """`archimede serve --port 0 ARGS` (simulation); the process, its URL and its start-up time [s]."""
     started = time.monotonic()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--port", "0"],
+        [sys.executable, "-m", "app.cli", "serve", "--port", "0", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -133,33 +208,64 @@ class Driver:
             await asyncio.sleep(1.0 / rate_hz)
 
 
-async def _level(url: str, pid: int, viewers: int, seconds: float, drive_hz: float) -> dict:
-    ws_base = "ws" + url[len("http") :]
-    subprotocol = f"viser-v{viser.__version__}"
-    opened, tasks, received = [], [], [0]
-    async with httpx.AsyncClient(base_url=url, timeout=10.0) as http:
-        for _ in range(viewers):
+class Session:
+    """`viewers` viewers and one driver holding control and driving at `drive_hz` on the server
+    at `url`, for an `async with` block; `http` is an API client, `driver` the Driver."""
+
+    def __init__(self, url: str, viewers: int, drive_hz: float) -> None:
+        self.url, self.viewers, self.drive_hz = url, viewers, drive_hz
+        self.http: httpx.AsyncClient | None = None
+        self.driver: Driver | None = None
+        self._opened, self._tasks, self.received = [], [], [0]
+        self._stop = asyncio.Event()
+
+    async def __aenter__(self) -> "Session":
+        ws_base = "ws" + self.url[len("http") :]
+        subprotocol = f"viser-v{viser.__version__}"
+        self.http = httpx.AsyncClient(base_url=self.url, timeout=10.0)
+        for _ in range(self.viewers):
             viser_ws = await connect(ws_base + "viser", subprotocols=[subprotocol], max_size=None, compression=None)
             teleop_ws = await connect(ws_base + "api/teleop", compression=None)
-            opened += [viser_ws, teleop_ws]
-            tasks += [asyncio.create_task(_drain(viser_ws, received)), asyncio.create_task(_drain(teleop_ws, received))]
+            self._opened += [viser_ws, teleop_ws]
+            self._tasks += [asyncio.create_task(_drain(ws, self.received)) for ws in (viser_ws, teleop_ws)]
         driver_ws = await connect(ws_base + "api/teleop", compression=None)
-        opened.append(driver_ws)
-        driver = Driver(driver_ws)
-        tasks.append(asyncio.create_task(driver.read()))
+        self._opened.append(driver_ws)
+        self.driver = Driver(driver_ws)
+        self._tasks.append(asyncio.create_task(self.driver.read()))
         await driver_ws.send(json.dumps({"type": "take_control"}))
-        stop = asyncio.Event()
-        tasks.append(asyncio.create_task(driver.drive(drive_hz, stop)))
+        self._tasks.append(asyncio.create_task(self.driver.drive(self.drive_hz, self._stop)))
         # Warm up until every viewer is connected and the rover drives.
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline:
-            diagnostics = (await http.get("api/diagnostics")).json()
-            state = (await http.get("api/state")).json()
-            if diagnostics["viser_clients"] >= viewers and state["phase"] == "drive":
+            diagnostics = (await self.http.get("api/diagnostics")).json()
+            state = (await self.http.get("api/state")).json()
+            if diagnostics["viser_clients"] >= self.viewers and state["phase"] == "drive":
                 break
             await asyncio.sleep(0.2)
         await asyncio.sleep(1.0)
+        return self
 
+    async def __aexit__(self, *exc) -> None:
+        self._stop.set()
+        for ws in self._opened:
+            await ws.close()
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        # Let the rover stop before the next level.
+        deadline = time.monotonic() + 10.0
+        while (await self.http.get("api/state")).json()["phase"] != "idle" and time.monotonic() < deadline:
+            await asyncio.sleep(0.1)
+        await self.http.aclose()
+
+
+def _ms(timing: dict) -> dict:
+    return {k: None if v is None else round(v * 1e3, 2) for k, v in timing.items()}
+
+
+async def _level(url: str, pid: int, viewers: int, seconds: float, drive_hz: float) -> dict:
+    async with Session(url, viewers, drive_hz) as session:
+        http, driver = session.http, session.driver
         baseline = subprocess.Popen([sys.executable, "-c", _BASELINE, str(seconds)], stdout=subprocess.PIPE, text=True)
         overruns_before = (await http.get("api/diagnostics")).json()["overruns"]
         cpu_before, wall_before, frames_before = _cpu_seconds(pid), time.monotonic(), driver.frames
@@ -172,55 +278,132 @@ async def _level(url: str, pid: int, viewers: int, seconds: float, drive_hz: flo
         diagnostics = (await http.get("api/diagnostics", params={"window_s": seconds})).json()
         baseline_out, _ = await asyncio.to_thread(baseline.communicate)
 
-        stop.set()
-        for ws in opened:
-            await ws.close()
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
-        # Let the rover stop before the next level.
-        deadline = time.monotonic() + 10.0
-        while (await http.get("api/state")).json()["phase"] != "idle" and time.monotonic() < deadline:
-            await asyncio.sleep(0.1)
-
-    def ms(timing: dict) -> dict:
-        return {k: None if v is None else round(v * 1e3, 2) for k, v in timing.items()}
-
     return {
         "viewers": viewers,
         "latency_ms": _stats_ms(driver.latencies),
         "commands_sent_per_s": drive_hz,
         "state_frames_per_s": round(frames / wall, 1),
-        "loop_lateness_ms": ms(diagnostics["lateness_s"]),
-        "loop_compute_ms": ms(diagnostics["compute_s"]),
+        "loop_lateness_ms": _ms(diagnostics["lateness_s"]),
+        "loop_compute_ms": _ms(diagnostics["compute_s"]),
         "loop_overruns": diagnostics["overruns"] - overruns_before,
         "server_cpu_percent": round(100.0 * cpu / wall, 1),
         "timer_baseline_ms": json.loads(baseline_out),
     }
 
 
+def _touch(path: Path) -> None:
+    """Move the file's mtime on, so the server's report cache is stale and the next analysis rebuilds."""
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))
+
+
+async def _window(http: httpx.AsyncClient, pid: int, worker_pid: int, seconds: float, work=None) -> dict:
+    """Loop timing, and the CPU of the server and of its analysis worker, over `seconds` [s]
+    while `work()` (a coroutine function, if any) runs; work is started again as long as the
+    window lasts, and the window ends when the last one has."""
+    overruns_before = (await http.get("api/diagnostics")).json()["overruns"]
+    baseline = subprocess.Popen([sys.executable, "-c", _BASELINE, str(seconds)], stdout=subprocess.PIPE, text=True)
+    cpu_before, worker_before, started = _cpu_seconds(pid), _cpu_seconds(worker_pid), time.monotonic()
+    done = []
+    while time.monotonic() - started < seconds:
+        if work is None:
+            await asyncio.sleep(seconds - (time.monotonic() - started))
+        else:
+            done.append(await work())
+    wall = time.monotonic() - started
+    cpu, worker_cpu = _cpu_seconds(pid) - cpu_before, _cpu_seconds(worker_pid) - worker_before
+    diagnostics = (await http.get("api/diagnostics", params={"window_s": min(wall, 60.0)})).json()
+    baseline_out, _ = await asyncio.to_thread(baseline.communicate)
+    return {
+        "window_s": round(wall, 2),
+        "loop_lateness_ms": _ms(diagnostics["lateness_s"]),
+        "loop_compute_ms": _ms(diagnostics["compute_s"]),
+        "loop_overruns": diagnostics["overruns"] - overruns_before,
+        "loop_ticks": diagnostics["window_ticks"],
+        "server_process_cpu_percent": round(100.0 * cpu / wall, 1),
+        "worker_process_cpu_percent": round(100.0 * worker_cpu / wall, 1),
+        "timer_baseline_ms": json.loads(baseline_out),
+        "done": done,
+    }
+
+
+async def _analysis_case(url: str, pid: int, path: Path, recording_s: float, seconds: float, drive_hz: float) -> dict:
+    """Loop lateness with nothing else running, then with `path` analysed back to back."""
+    name = path.name
+
+    async with Session(url, 1, drive_hz) as session:
+        http = session.http
+
+        async def analyse() -> dict:
+            _touch(path)
+            started = time.monotonic()
+            answer = await http.get(f"api/recordings/{name}/analysis", timeout=ANALYSIS_TIMEOUT)
+            if answer.status_code != 200:
+                raise RuntimeError(f"analysis of {name} failed: {answer.status_code} {answer.text}")
+            body = answer.json()
+            return {"s": time.monotonic() - started, "worker_pid": body.get("worker_pid")}
+
+        warm = await analyse()  # the first one also starts the worker process
+        worker_pid = warm["worker_pid"]
+        if not isinstance(worker_pid, int) or worker_pid == pid:
+            raise RuntimeError(f"the analysis did not run in a worker process (worker_pid {worker_pid!r}, server {pid})")
+        idle = await _window(http, pid, worker_pid, seconds)
+        alongside = await _window(http, pid, worker_pid, seconds, analyse)
+
+    runs = alongside.pop("done")
+    idle.pop("done")
+    durations = [run["s"] for run in runs]
+    return {
+        "recording_s": recording_s,
+        "recording_mb": round(path.stat().st_size / 1e6, 2),
+        "first_analysis_s": round(warm["s"], 2),
+        "analyses_alongside": len(runs),
+        "analysis_s": {"p50": round(float(np.median(durations)), 2), "max": round(max(durations), 2)},
+        "worker_pid": worker_pid,
+        "same_worker_throughout": all(run["worker_pid"] == worker_pid for run in runs),
+        "loop_lateness_p99_ms": {"idle": idle["loop_lateness_ms"]["p99"], "alongside": alongside["loop_lateness_ms"]["p99"]},
+        "idle": idle,
+        "alongside": alongside,
+    }
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="archimede bench latency", description=__doc__)
+    parser = argparse.ArgumentParser(prog="archimede bench latency", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--viewers", default="1,10,30", help="comma-separated viewer counts")
     parser.add_argument("--seconds", type=float, default=8.0, help="measurement window per level [s]")
     parser.add_argument("--drive-hz", type=float, default=20.0, help="drive frames per second")
+    parser.add_argument("--analysis-s", type=float, default=60.0,
+                        help="length of the recording the analysis case analyses [s]; 0 skips the case")
     args = parser.parse_args(argv)
     counts = [int(v) for v in args.viewers.split(",")]
     if any(c < 0 for c in counts) or not (0 < args.seconds <= 600) or not (1.0 <= args.drive_hz <= 100.0):
         parser.error("viewers must be >= 0, seconds in (0, 600], drive-hz in [1, 100]")
+    if not (args.analysis_s == 0 or 3 * SYNTH_IDLE_S <= args.analysis_s <= 600):
+        parser.error(f"analysis-s must be 0 (skip) or in [{3 * SYNTH_IDLE_S:g}, 600] s")
 
-    proc, url, startup = start_server()
-    try:
-        info = httpx.get(url + "api/info", timeout=10.0).json()
-        levels = [asyncio.run(_level(url, proc.pid, n, args.seconds, args.drive_hz)) for n in counts]
-    finally:
-        stopping = time.monotonic()
-        proc.send_signal(signal.SIGINT)
+    with tempfile.TemporaryDirectory(prefix="archimede-bench-") as recordings:
+        recording = None
+        if args.analysis_s:
+            # Written before the server starts, so the synthesis does not load the machine during a level.
+            recording = Path(recordings) / synthesise_recording(Path(recordings), args.analysis_s, 100.0)
+        proc, url, startup = start_server("--recordings", recordings)
         try:
-            proc.wait(30.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        shutdown = time.monotonic() - stopping
+            info = httpx.get(url + "api/info", timeout=10.0).json()
+            levels = [asyncio.run(_level(url, proc.pid, n, args.seconds, args.drive_hz)) for n in counts]
+            analysis = None
+            if recording is not None:
+                analysis = asyncio.run(
+                    _analysis_case(url, proc.pid, recording, args.analysis_s, args.seconds, args.drive_hz)
+                )
+        finally:
+            stopping = time.monotonic()
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(30.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            shutdown = time.monotonic() - stopping
     print(
         json.dumps(
             {
@@ -234,6 +417,7 @@ def main(argv=None) -> int:
                 "shutdown_s": round(shutdown, 2),
                 "shutdown_exit_code": proc.returncode,
                 "levels": levels,
+                "analysis": analysis,
             }
         )
     )
