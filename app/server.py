@@ -2,7 +2,8 @@
 
 One public port: the teleop page at / (frontend_assets/), the API under /api, the OpenAPI docs
 at /docs (Swagger UI served from the swagger-ui-py package, so it works offline), and the viser
-client at /viser/ relayed to a private loopback viser server.
+client at /viser/ relayed to a private loopback viser server. The Host and Origin guard
+(app.guard) sits in front of all of it.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import importlib.util
+import json
 import logging
 import socket
 import sys
@@ -22,10 +24,13 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from . import relay
-from .api.routes import ROUTERS, analysis, recordings, replay, teleop
+from .api import openapi
+from .api.routes import ROUTERS, analysis, estop, recordings, replay, teleop
+from .guard import HostOriginGuard
 from .hub import StateHub
 from .runtime import BackendFactory, Runtime
 from .serialize import plain
@@ -92,19 +97,63 @@ class BodyLimit:
                 await self._refuse(send)
 
     async def _refuse(self, send: Send) -> None:
-        body = f'{{"detail":"request body too large: the limit is {self.limit} bytes"}}'.encode()
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 413,
-                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
-            }
-        )
-        await send({"type": "http.response.body", "body": body})
+        await _send_json(send, 413, {"detail": f"request body too large: the limit is {self.limit} bytes"})
 
 
 class _TooLarge(Exception):
     pass
+
+
+class AllowedMethods:
+    """405, with an Allow header naming the methods served, for a request whose path a route
+    serves but not with its method. `routes` are the app's HTTP routes.
+
+    Starlette alone gets this wrong here: it hands such a request to a later route that matches
+    its path fully, and the page's files mounted at / match every path (they would answer 405
+    with Allow: GET, HEAD even for POST /api/estop); without them its 405 names only the first
+    route's methods (GET and PUT /api/mode are two routes). A path that a route names literally
+    is that route's alone: GET /api/recordings/start is a 405 (start is an action, not a
+    recording), not GET /api/recordings/{name} refusing the name "start". Paths no route serves
+    (the page's files) pass through.
+    """
+
+    def __init__(self, app: ASGIApp, routes: list[Route]) -> None:
+        self.app = app
+        self.routes = routes
+
+    def allowed(self, scope: Scope) -> list[str]:
+        """The methods the routes serve at the scope's path, sorted; [] for none."""
+        serving = [route for route in self.routes if route.matches(scope)[0] is not Match.NONE]
+        literal = [route for route in serving if not route.param_convertors]
+        return sorted({method for route in literal or serving for method in route.methods or ()})
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        allowed = self.allowed(scope) if scope["type"] == "http" else []
+        if not allowed or scope["method"] in allowed:
+            await self.app(scope, receive, send)
+            return
+        await _send_json(
+            send,
+            405,
+            {"detail": f"{scope['method']} is not allowed here; allowed: {', '.join(allowed)}"},
+            [(b"allow", ", ".join(allowed).encode())],
+        )
+
+
+async def _send_json(send: Send, status: int, content: dict, headers: list[tuple[bytes, bytes]] = ()) -> None:
+    body = json.dumps(content).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                *headers,
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
 
 
 class HttpOnly:
@@ -120,9 +169,14 @@ class HttpOnly:
         await self.app(scope, receive, send)
 
 
-def create_app(settings: Settings, backend_factory: BackendFactory | None = None) -> FastAPI:
+def create_app(settings: Settings, backend_factory: BackendFactory | None = None, *, port: int | None = None) -> FastAPI:
     """The application. Its lifespan starts the runtime (backend, control loop, viser, scene) off
-    the event loop, then the state hub; shutdown runs in reverse."""
+    the event loop, then the state hub; shutdown runs in reverse. `port` is the TCP port the
+    server bound (default settings.port; required when that is 0): the Host and Origin guard
+    compares it."""
+    bound_port = settings.port if port is None else port
+    if bound_port == 0:
+        raise ValueError("create_app needs port=<the bound port> when settings.port is 0 (the Host check uses it)")
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -145,7 +199,9 @@ def create_app(settings: Settings, backend_factory: BackendFactory | None = None
         description=(
             "REP-103 body frame (x forward, y left, z up), wheel order FL, FR, RL, RR, SI units and "
             "radians. Driving, recording and replay control need the token when one is set "
-            "(Authorization: Bearer, or ?token=); reading and the e-stop do not.\n\n"
+            "(Authorization: Bearer, or ?token=); reading and the e-stop do not. Every request needs "
+            "a Host that names this server, and a web page's changing requests and WebSockets need "
+            "an allowed Origin (403 otherwise; POST /api/estop takes any Origin).\n\n"
             "**WS /api/teleop** (not listed below: OpenAPI has no WebSockets)\n\n```\n"
             + (teleop.__doc__ or "").strip()
             + "\n```"
@@ -163,14 +219,28 @@ def create_app(settings: Settings, backend_factory: BackendFactory | None = None
         # rendered as JSON (a 500); plain() turns non-finite numbers into null.
         return JSONResponse(status_code=422, content={"detail": plain(jsonable_encoder(error.errors()))})
 
-    for router in (*ROUTERS, recordings.router, analysis.router, replay.router):
+    routers = (*ROUTERS, recordings.router, analysis.router, replay.router, relay.router)
+    for router in routers:
         app.include_router(router)
-    app.include_router(relay.router)
     _add_docs(app)
     if FRONTEND_DIR.is_dir():
         # Mounted last so every API route wins over a file of the same name.
         app.mount("/", HttpOnly(StaticFiles(directory=FRONTEND_DIR, html=True)), name="frontend")
+    # Every HTTP route, for the 405s: the routers' own (their paths are whole) and the app's.
+    routes = [route for source in (*routers, app.router) for route in source.routes if isinstance(route, Route)]
+    app.add_middleware(AllowedMethods, routes=routes)
+    any_origin = {("POST", estop.router.prefix)}  # stopping is always safe; its release is not exempt
+    openapi.install(app, max_body=MAX_BODY, any_origin=any_origin)
     app.add_middleware(BodyLimit, limit=MAX_BODY)
+    # Added last, so it runs first: a refused request reaches nothing, not even the body limit.
+    app.add_middleware(
+        HostOriginGuard,
+        port=bound_port,
+        bound_host=settings.host,
+        allowed_hosts=settings.allowed_hosts,
+        allowed_origins=settings.allowed_origins,
+        any_origin=any_origin,
+    )
     return app
 
 
@@ -219,7 +289,10 @@ class _Server(uvicorn.Server):
 def serve(settings: Settings, backend_factory: BackendFactory | None = None) -> int:
     """Run until SIGINT/SIGTERM; 0 on a clean stop, 1 when the port cannot be bound."""
     family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
-    sock = socket.socket(family, socket.SOCK_STREAM)
+    # proto named, not 0: asyncio sets TCP_NODELAY only on connections of an IPPROTO_TCP socket,
+    # and without it every response on a kept-alive connection waits ~40 ms (Nagle against
+    # the client's delayed ACK).
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((settings.host, settings.port))
@@ -229,7 +302,7 @@ def serve(settings: Settings, backend_factory: BackendFactory | None = None) -> 
         return 1
     port = sock.getsockname()[1]
     config = uvicorn.Config(
-        create_app(settings, backend_factory),
+        create_app(settings, backend_factory, port=port),
         log_level="warning",
         ws_per_message_deflate=False,
         timeout_graceful_shutdown=GRACEFUL_SHUTDOWN,

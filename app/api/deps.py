@@ -18,7 +18,9 @@ from app.settings import Settings
 from backend.interface import ArmRefused
 
 #: An X-Client-Id header names a REST client in the lease (letters, digits, ._:- only).
-_CLIENT_ID = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")
+CLIENT_ID = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")
+#: The refusal of a bad X-Client-Id (400).
+CLIENT_ID_PROBLEM = "X-Client-Id must be 1-64 characters from letters, digits and . _ : -"
 
 
 def get_runtime(request: Request) -> Runtime:
@@ -40,15 +42,20 @@ Control = Annotated[ControlLoop, Depends(get_control)]
 
 def client_source(
     request: Request,
-    x_client_id: Annotated[str | None, Header(description="Names this REST client in the control lease")] = None,
+    x_client_id: Annotated[
+        str | None,
+        Header(
+            description="Names this REST client in the control lease (400 when it does not match the pattern)",
+            json_schema_extra={"pattern": CLIENT_ID.pattern},
+        ),
+    ] = None,
 ) -> str:
-    """The lease name of a REST caller: rest:<X-Client-Id> or rest:<client address>."""
+    """The lease name of a REST caller: rest:<X-Client-Id> or rest:<client address>. The
+    header's pattern is in the schema, but checked here so the refusal is a 400 that says what
+    the header must be."""
     if x_client_id is not None:
-        if not _CLIENT_ID.match(x_client_id):
-            raise HTTPException(
-                status.HTTP_400_BAD_REQUEST,
-                "X-Client-Id must be 1-64 characters from letters, digits and . _ : -",
-            )
+        if not CLIENT_ID.match(x_client_id):
+            raise HTTPException(status.HTTP_400_BAD_REQUEST, CLIENT_ID_PROBLEM)
         return f"rest:{x_client_id}"
     host = request.client.host if request.client is not None else "unknown"
     return f"rest:{host}"

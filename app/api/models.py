@@ -6,17 +6,35 @@ wheel order FL, FR, RL, RR, SI units, radians, counter-clockwise positive.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.control import MAX_DRIVE_DURATION
+from app.recording import NAME_PATTERN as _RECORDING_FILE_NAME
 from app.replay import MAX_SPEED as MAX_REPLAY_SPEED
 from app.replay import MIN_SPEED as MIN_REPLAY_SPEED
-from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
+from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, Settings
+from app.state import Phase
+from backend.interface import WHEEL_NAMES, LinkState
+from kinematics import DRIVE_MODES, POLICIES, Region
 
 #: Largest WebSocket text frame the teleop endpoint accepts [bytes].
 MAX_TELEOP_FRAME = 4096
+
+# The closed sets, each built from its one home so the schema lists exactly what the server takes.
+DriveModeName = Literal[tuple(DRIVE_MODES)]  # type: ignore[valid-type]
+PolicyName = Literal[tuple(POLICIES)]  # type: ignore[valid-type]
+PhaseName = Literal[tuple(phase.value for phase in Phase)]  # type: ignore[valid-type]
+LinkName = Literal[tuple(link.value for link in LinkState)]  # type: ignore[valid-type]
+WheelName = Literal[tuple(WHEEL_NAMES)]  # type: ignore[valid-type]
+RegionName = Literal[tuple(region.name.lower() for region in Region)]  # type: ignore[valid-type]
+BackendName = Settings.model_fields["backend"].annotation
+
+#: What app.recording.recording_path accepts as a recording name, as one pattern for the schema:
+#: its NAME_PATTERN (anchored at both ends: OpenAPI patterns are searched) and no "..", a rule it
+#: states in code. test_openapi_contract checks that the two agree.
+RECORDING_NAME_PATTERN = r"^(?!.*\.\.)" + _RECORDING_FILE_NAME.pattern.removeprefix("^")
 
 
 class _In(BaseModel):
@@ -37,8 +55,16 @@ WzIn = Annotated[float, Field(ge=-API_MAX_YAW_RATE, le=API_MAX_YAW_RATE, descrip
 
 
 # ------------------------------------------------------------------------------------------ inputs
+#: The one bound on the twist that JSON Schema cannot state (it is a disc, not a box).
+DISC_RULE = (
+    f"|(vx, vy)| must not exceed {API_MAX_LINEAR_SPEED} m/s (422 otherwise): the schema bounds vx and vy "
+    "each on its own"
+)
+
+
 class DriveCommandIn(_In):
-    """A body-twist request held for `duration`; scaled down into the operator speed limits."""
+    __doc__ = f"""A body-twist request held for `duration`; scaled down into the operator speed
+    limits. {DISC_RULE}."""
 
     vx: VxIn = 0.0
     vy: VyIn = 0.0
@@ -52,8 +78,8 @@ class DriveCommandIn(_In):
 
 
 class ModeIn(_In):
-    mode: str = Field(description="Drive mode name (GET /api/mode lists them)")
-    policy: Literal["paper", "twist"] | None = Field(
+    mode: DriveModeName = Field(description="Drive mode name (GET /api/mode lists them)")
+    policy: PolicyName | None = Field(
         None, description="ICR projection policy: paper (nearest ICR, wz kept) or twist (nearest twist)"
     )
 
@@ -72,13 +98,13 @@ class ResetIn(_In):
 
 
 class SolveIn(_In):
-    """A twist to solve in a drive mode (kinematics only, nothing moves)."""
+    __doc__ = f"""A twist to solve in a drive mode (kinematics only, nothing moves). {DISC_RULE}."""
 
-    mode: str = Field(description="Drive mode name")
+    mode: DriveModeName = Field(description="Drive mode name")
     vx: VxIn = 0.0
     vy: VyIn = 0.0
     wz: WzIn = 0.0
-    policy: Literal["paper", "twist"] = Field("paper", description="ICR projection policy")
+    policy: PolicyName = Field("paper", description="ICR projection policy")
     current_steer: list[Annotated[float, Field(ge=-3.2, le=3.2)]] | None = Field(
         None, min_length=4, max_length=4, description="Present steering angles FL, FR, RL, RR [rad]; default zeros"
     )
@@ -106,8 +132,8 @@ class ReleaseControlMsg(_In):
 
 class ModeMsg(_In):
     type: Literal["mode"]
-    mode: str = Field(description="Drive mode name")
-    policy: Literal["paper", "twist"] | None = None
+    mode: DriveModeName = Field(description="Drive mode name")
+    policy: PolicyName | None = None
 
 
 class EStopMsg(_In):
@@ -158,7 +184,7 @@ class Pose3DOut(_Out):
 
 
 class WheelOut(_Out):
-    name: Literal["fl", "fr", "rl", "rr"]
+    name: WheelName
     steer: float = Field(description="Measured steering angle [rad], CCW + from body x")
     steer_goal: float = Field(description="Commanded steering angle [rad]")
     speed: float = Field(description="Measured wheel rate [rad/s], + rolls along the steer angle")
@@ -170,7 +196,7 @@ class WheelOut(_Out):
 
 class BackendStatusOut(_Out):
     name: str
-    link: Literal["DISCONNECTED", "CONNECTING", "CONNECTED", "STALE", "LOST"]
+    link: LinkName
     healthy: bool
     armed: bool
     requires_arming: bool
@@ -183,9 +209,9 @@ class RoverStateOut(_Out):
     """One control-loop snapshot (GET /api/state, and the WebSocket "state" frames)."""
 
     time: float = Field(description="Seconds since the control loop started [s]")
-    mode: str
-    policy: str
-    phase: Literal["idle", "drive", "stopping", "resteer", "confirm", "estop", "fault"]
+    mode: DriveModeName
+    policy: PolicyName
+    phase: PhaseName
     estop: bool
     lease_holder: str | None = Field(description="Client that holds control, e.g. ws:3 or rest:127.0.0.1")
     command: TwistOut = Field(description="Requested twist after the speed limits (zero when none is fresh)")
@@ -206,7 +232,7 @@ class RoverStateOut(_Out):
 
 class HealthOut(_Out):
     status: Literal["ok", "degraded"] = Field(description="ok: loop running and backend healthy")
-    phase: str
+    phase: PhaseName
     backend: str
     backend_healthy: bool
     control_loop_running: bool
@@ -214,7 +240,7 @@ class HealthOut(_Out):
 
 
 class DriveModeOut(_Out):
-    name: str
+    name: DriveModeName
     label: str
     inputs: list[str] = Field(description="Twist components that matter: vx, vy, wz")
     ros_name: str
@@ -222,8 +248,8 @@ class DriveModeOut(_Out):
 
 
 class ModeOut(_Out):
-    mode: str
-    policy: str
+    mode: DriveModeName
+    policy: PolicyName
     modes: list[DriveModeOut]
 
 
@@ -236,7 +262,7 @@ class CommandAcceptedOut(_Out):
 
 class EStopOut(_Out):
     estop: bool
-    phase: str
+    phase: PhaseName
     message: str
 
 
@@ -250,7 +276,7 @@ class InfoOut(_Out):
 
     geometry: dict
     modes: list[DriveModeOut]
-    policies: list[str]
+    policies: list[PolicyName]
     speed_limits: SpeedLimitsOut
     api_max_linear_speed: float = Field(description="Hard bound on |(vx, vy)| the API accepts [m/s]")
     api_max_yaw_rate: float = Field(description="Hard bound on |wz| the API accepts [rad/s]")
@@ -259,19 +285,19 @@ class InfoOut(_Out):
     watchdog_s: float = Field(description="Drive input lapses after this [s]; send at >= 10 Hz")
     lease_timeout_s: float = Field(description="The lease ends after this silence [s]")
     token_required: bool
-    backend: str
+    backend: BackendName
     viser_path: str = Field(description="Where the 3-D viewer is served")
 
 
 class RegionPolygonOut(_Out):
     kind: Literal["outer", "inner", "lateral"]
-    region: str
+    region: RegionName
     exterior: list[list[float]] = Field(description="Ring of [x, y] points [m, body frame]")
     holes: list[list[list[float]]]
 
 
 class RegionsOut(_Out):
-    mode: str
+    mode: DriveModeName
     extent: float = Field(description="Shapes are clipped to |x|, |y| <= extent [m]")
     polygons: list[RegionPolygonOut]
     segments: list[list[list[float]]] = Field(description="Line pieces [[x, y], [x, y]] [m]")
@@ -281,8 +307,8 @@ class RegionsOut(_Out):
 
 
 class SolveOut(_Out):
-    mode: str
-    policy: str
+    mode: DriveModeName
+    policy: PolicyName
     twist: TwistOut = Field(description="Achieved twist after projection and desaturation")
     icr_commanded: PointOut | None
     icr: PointOut | None
@@ -290,7 +316,7 @@ class SolveOut(_Out):
     wheel_speed: list[float] = Field(description="Wheel speed goals FL, FR, RL, RR [rad/s]")
     admissible: bool
     scale: float = Field(description="Desaturation factor in (0, 1]")
-    region: str
+    region: RegionName
 
 
 class TraceOut(_Out):
@@ -330,8 +356,23 @@ class AcceptedOut(_Out):
     accepted: bool
 
 
+class FieldErrorOut(_Out):
+    """One way a request failed validation (pydantic's error, as FastAPI reports it)."""
+
+    type: str = Field(description="Error kind, e.g. missing, literal_error, less_than_equal")
+    loc: list[str | int] = Field(description="Where: body, query, header or path, then the field path")
+    msg: str = Field(description="What is wrong, for people")
+    input: Any = Field(None, description="The value refused (non-finite numbers as null)")
+    ctx: dict[str, Any] | None = Field(None, description="The rule's parameters, e.g. {\"le\": 1.0}")
+
+
 class ErrorOut(_Out):
-    detail: str
+    """Every error answer of the API, the Host/Origin guard and the body limit has this shape."""
+
+    detail: str | list[FieldErrorOut] = Field(
+        description="A sentence naming the problem and the fix; for a request that does not match "
+        "the schema (422), the list of fields that failed"
+    )
 
 
 # ------------------------------------------------------------------------- recording and replay
@@ -378,7 +419,11 @@ class RecordingsOut(_Out):
 
 
 class ReplayOpenIn(_In):
-    name: str = Field(max_length=200, description="Recording file name, as GET /api/recordings lists it")
+    name: str = Field(
+        max_length=200,
+        description="Recording file name, as GET /api/recordings lists it (400 when it is not one)",
+        json_schema_extra={"pattern": RECORDING_NAME_PATTERN},
+    )
 
 
 class ReplaySeekIn(_In):

@@ -2,9 +2,12 @@
 
 Everything here needs the token (when one is set). A command takes a free lease for its
 duration (at least the lease timeout); the others need the lease free or held by the caller.
+The token's 401 and 403, and the 400 for a bad X-Client-Id, are documented by app.api.openapi.
 """
 
 from __future__ import annotations
+
+import asyncio
 
 from fastapi import APIRouter, Body
 
@@ -26,8 +29,6 @@ from app.api.routes.health import drive_modes
 router = APIRouter(prefix="/api", tags=["drive"])
 
 REFUSALS = {
-    401: {"model": ErrorOut, "description": "Token missing"},
-    403: {"model": ErrorOut, "description": "Token invalid"},
     409: {
         "model": ErrorOut,
         "description": "Another client holds the lease, the e-stop is latched, or the backend refuses to arm",
@@ -85,5 +86,5 @@ async def reset(control: Control, driver: Driver, body: ResetIn | None = Body(No
 async def arm(control: Control, driver: Driver) -> AcceptedOut:
     """409 with the backend's reason when it cannot arm now (link down, its e-stop latched)."""
     with port_errors():
-        control.arm(driver)
+        await asyncio.to_thread(control.arm, driver)  # waits for the control loop: off the event loop
     return AcceptedOut(accepted=True)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+
 from fastapi import APIRouter
 
 from app.api.deps import Control, Driver, Source, port_errors
@@ -25,5 +27,6 @@ async def estop(control: Control, source: Source) -> EStopOut:
 @router.post("/release", response_model=EStopOut, responses=REFUSALS, summary="Unlatch the e-stop")
 async def release(control: Control, driver: Driver) -> EStopOut:
     with port_errors():
-        control.release_estop(driver)
+        # It waits for the control loop to apply it: off the event loop.
+        await asyncio.to_thread(control.release_estop, driver)
     return _out(control)

@@ -10,20 +10,11 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query, status
 
 from app.api.deps import Control
+from app.api.models import DriveModeName, PointOut, RegionPolygonOut, RegionsOut, SolveIn, SolveOut, TwistOut
 from app.settings import API_MAX_LINEAR_SPEED
-from app.api.models import PointOut, RegionPolygonOut, RegionsOut, SolveIn, SolveOut, TwistOut
-from kinematics import DRIVE_MODES, Region, RoverGeometry, regions, solve
+from kinematics import Region, RoverGeometry, regions, solve
 
 router = APIRouter(prefix="/api", tags=["kinematics"])
-
-
-def _known_mode(mode: str) -> str:
-    if mode not in DRIVE_MODES:
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT,
-            f"unknown drive mode {mode!r}; expected one of {', '.join(DRIVE_MODES)}",
-        )
-    return mode
 
 
 @functools.lru_cache(maxsize=64)
@@ -48,11 +39,11 @@ def _regions(mode: str, extent: float, geometry: RoverGeometry) -> RegionsOut:
 @router.get("/regions", response_model=RegionsOut, summary="Admissible ICR set of a mode, ready to draw")
 def get_regions(
     control: Control,
-    mode: Annotated[str | None, Query(description="Drive mode name; default the current one")] = None,
+    mode: Annotated[DriveModeName | None, Query(description="Drive mode name; default the current one")] = None,
     extent: Annotated[float, Query(gt=0.0, le=50.0, allow_inf_nan=False, description="Clip half-size [m]")] = 5.0,
 ) -> RegionsOut:
     # A plain def: shapely work runs in the thread pool, off the event loop.
-    return _regions(_known_mode(mode if mode is not None else control.mode), extent, control.geometry)
+    return _regions(mode if mode is not None else control.mode, extent, control.geometry)
 
 
 def _point(values: np.ndarray) -> PointOut | None:
@@ -61,7 +52,6 @@ def _point(values: np.ndarray) -> PointOut | None:
 
 @router.post("/solve", response_model=SolveOut, summary="Solve a twist in a mode (no motion)")
 def post_solve(body: SolveIn, control: Control) -> SolveOut:
-    _known_mode(body.mode)
     if math.hypot(body.vx, body.vy) > API_MAX_LINEAR_SPEED:
         raise HTTPException(
             status.HTTP_422_UNPROCESSABLE_CONTENT,

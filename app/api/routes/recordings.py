@@ -16,20 +16,31 @@ from fastapi import APIRouter, HTTPException, Path, status
 from fastapi.responses import FileResponse
 
 from app.api.deps import Driver, RuntimeDep
-from app.api.models import ErrorOut, RecordingInfoOut, RecordingsOut, RecordingStartIn, RecorderStatusOut
+from app.api.models import (
+    RECORDING_NAME_PATTERN,
+    ErrorOut,
+    RecordingInfoOut,
+    RecordingsOut,
+    RecordingStartIn,
+    RecorderStatusOut,
+)
 from app.recording import RecordingError, RecordingInfo
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])
 
 PREFIX = "/api/recordings"
-AUTH = {401: {"model": ErrorOut, "description": "Missing token"}, 403: {"model": ErrorOut, "description": "Wrong token"}}
 NAME_ERRORS = {
     400: {"model": ErrorOut, "description": "Not a recording file name"},
     404: {"model": ErrorOut, "description": "No such recording"},
 }
 
 RecordingName = Annotated[
-    str, Path(description="Recording file name, as GET /api/recordings lists it", examples=["20260101-120000-sim.mcap"])
+    str,
+    Path(
+        description="Recording file name, as GET /api/recordings lists it (400 when it is not one)",
+        examples=["20260101-120000-sim.mcap"],
+        json_schema_extra={"pattern": RECORDING_NAME_PATTERN},
+    ),
 ]
 
 
@@ -51,7 +62,7 @@ def recording_path(runtime, name: str) -> FilePath:
     "/start",
     response_model=RecordingInfoOut,
     status_code=status.HTTP_201_CREATED,
-    responses={**AUTH, 409: {"model": ErrorOut, "description": "Already recording, or the file cannot be made"}},
+    responses={409: {"model": ErrorOut, "description": "Already recording, or the file cannot be made"}},
     summary="Start recording the session to a new MCAP file",
 )
 def start_recording(runtime: RuntimeDep, _driver: Driver, body: RecordingStartIn | None = None) -> RecordingInfoOut:
@@ -66,7 +77,7 @@ def start_recording(runtime: RuntimeDep, _driver: Driver, body: RecordingStartIn
 @router.post(
     "/stop",
     response_model=RecordingInfoOut,
-    responses={**AUTH, 409: {"model": ErrorOut, "description": "Nothing is being recorded"}},
+    responses={409: {"model": ErrorOut, "description": "Nothing is being recorded"}},
     summary="Stop recording: the file is finished and listed",
 )
 def stop_recording(runtime: RuntimeDep, _driver: Driver) -> RecordingInfoOut:

@@ -20,7 +20,6 @@ from app.serialize import state_to_dict
 
 router = APIRouter(prefix="/api/replay", tags=["replay"])
 
-AUTH = {401: {"model": ErrorOut, "description": "Missing token"}, 403: {"model": ErrorOut, "description": "Wrong token"}}
 NO_REPLAY = {409: {"model": ErrorOut, "description": "No replay is shown; POST /api/replay first"}}
 
 
@@ -46,10 +45,12 @@ def get_replay(runtime: RuntimeDep) -> ReplayStatusOut:
     "",
     response_model=ReplayStatusOut,
     responses={
-        **AUTH,
         400: {"model": ErrorOut, "description": "Not a recording file name"},
         404: {"model": ErrorOut, "description": "No such recording"},
-        422: {"model": ErrorOut, "description": "The file is not a readable recording, or has no ticks"},
+        422: {
+            "model": ErrorOut,
+            "description": "The body does not match the schema, or the file is not a readable recording or has no ticks",
+        },
     },
     summary="Show a recording in the 3-D view (paused at its start; replaces any replay shown)",
 )
@@ -64,20 +65,20 @@ def open_replay(runtime: RuntimeDep, body: ReplayOpenIn, _driver: Driver) -> Rep
     return status_out(replay)
 
 
-@router.delete("", response_model=ReplayStatusOut, responses=AUTH, summary="Back to the live rover (idempotent)")
+@router.delete("", response_model=ReplayStatusOut, summary="Back to the live rover (idempotent)")
 def close_replay(runtime: RuntimeDep, _driver: Driver) -> ReplayStatusOut:
     runtime.close_replay()
     return status_out(None)
 
 
-@router.post("/play", response_model=ReplayStatusOut, responses={**AUTH, **NO_REPLAY}, summary="Play from the play head")
+@router.post("/play", response_model=ReplayStatusOut, responses=NO_REPLAY, summary="Play from the play head")
 def play(runtime: RuntimeDep, _driver: Driver) -> ReplayStatusOut:
     replay = _current(runtime)
     replay.play()
     return status_out(replay)
 
 
-@router.post("/pause", response_model=ReplayStatusOut, responses={**AUTH, **NO_REPLAY}, summary="Pause at the play head")
+@router.post("/pause", response_model=ReplayStatusOut, responses=NO_REPLAY, summary="Pause at the play head")
 def pause(runtime: RuntimeDep, _driver: Driver) -> ReplayStatusOut:
     replay = _current(runtime)
     replay.pause()
@@ -85,7 +86,7 @@ def pause(runtime: RuntimeDep, _driver: Driver) -> ReplayStatusOut:
 
 
 @router.post(
-    "/seek", response_model=ReplayStatusOut, responses={**AUTH, **NO_REPLAY}, summary="Move the play head (clamped)"
+    "/seek", response_model=ReplayStatusOut, responses=NO_REPLAY, summary="Move the play head (clamped)"
 )
 def seek(runtime: RuntimeDep, body: ReplaySeekIn, _driver: Driver) -> ReplayStatusOut:
     replay = _current(runtime)
@@ -96,7 +97,7 @@ def seek(runtime: RuntimeDep, body: ReplaySeekIn, _driver: Driver) -> ReplayStat
     return status_out(replay)
 
 
-@router.post("/speed", response_model=ReplayStatusOut, responses={**AUTH, **NO_REPLAY}, summary="Set the playback speed")
+@router.post("/speed", response_model=ReplayStatusOut, responses=NO_REPLAY, summary="Set the playback speed")
 def speed(runtime: RuntimeDep, body: ReplaySpeedIn, _driver: Driver) -> ReplayStatusOut:
     replay = _current(runtime)
     try:

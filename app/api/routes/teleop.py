@@ -19,7 +19,8 @@ Server -> client:
 Any frame from the lease holder counts against the lease's silence timeout (lease_timeout_s,
 1 s). A client that took control and lost it to silence re-takes it with its next drive frame
 if nobody else has it; losing it to another client needs a new take_control. Closing the socket
-releases the lease, and the rover decelerates.
+releases the lease, and the rover decelerates. A handshake from a web page of another origin
+(or under a foreign Host) is refused with 403 before it gets here (app.guard).
 """
 
 from __future__ import annotations
@@ -69,8 +70,9 @@ def describe(error: ValidationError) -> str:
     return f"invalid {tag!r} message: " + "; ".join(parts)
 
 
-def handle(client: TeleopClient, text: str, control: ControlLoop) -> str | None:
-    """Apply one text frame; the error message to send back, or None."""
+async def handle(client: TeleopClient, text: str, control: ControlLoop) -> str | None:
+    """Apply one text frame; the error message to send back, or None. Release and arm wait for
+    the control loop to apply them, so they run in a worker thread, off the event loop."""
     if client.controlling:
         control.keepalive(client.id)  # even a refused frame is not silence
     if len(text.encode()) > MAX_TELEOP_FRAME:
@@ -100,9 +102,9 @@ def handle(client: TeleopClient, text: str, control: ControlLoop) -> str | None:
         elif kind == "estop":
             control.estop(client.id)
         elif kind == "estop_release":
-            control.release_estop(client.id)
+            await asyncio.to_thread(control.release_estop, client.id)
         elif kind == "arm":
-            control.arm(client.id)
+            await asyncio.to_thread(control.arm, client.id)
     except LeaseError as error:
         client.controlling = False
         return str(error)
@@ -148,7 +150,7 @@ async def teleop(websocket: WebSocket) -> None:
             if message.get("text") is None:
                 client.error("binary frames are not accepted; send JSON text")
                 continue
-            reply = handle(client, message["text"], control)
+            reply = await handle(client, message["text"], control)
             if reply is not None:
                 client.error(reply)
     except ClientOverflow as error:
