@@ -20,6 +20,14 @@ Scene nodes, built once and updated in place:
 The shadow simulation (`serve --backend rover --shadow-sim`) reports its pose in the backend
 status, state.backend["details"]["shadow"]["pose"] = [x, y, z, roll, pitch, yaw] or None.
 
+Click-to-drive: a click on the ground sets the picked ICR (one for all tabs, like the rover);
+"Hold to drive about the picked ICR" drives about it. viser drops a tab's clicks until that tab
+has registered (its first camera message) and the tab ignores clicks until it has applied the
+scene's click filter, so each tab gets its own "Click-to-drive:" line in the panel, added when
+viser registers it: once the line shows, a click in that tab reaches the scene. The line then
+says which ICR is picked and where the mode snaps it; a click that misses the ground is told
+to that tab.
+
 update() runs at the scene rate, so it avoids work that does not change what a tab sees: poses
 and points are compared with what was last sent before they are assigned, joint frames are
 posed in closed form (only those that moved), and everything goes out in one atomic batch.
@@ -122,6 +130,8 @@ RAY_PARALLEL_EPS = 1e-9
 #: (above the 10 Hz the control loop's watchdog expects).
 ICR_SPEED_STEP = 0.01
 ICR_DRIVE_HZ = 15.0
+#: Start of each tab's click-to-drive readout line (tests and people look for it).
+PICK_READOUT_LABEL = "Click-to-drive:"
 
 
 # --------------------------------------------------------------------------------------------
@@ -189,6 +199,20 @@ def pick_icr(ray_origin: np.ndarray, ray_direction: np.ndarray, frame: GroundFra
     """The body-frame ICR [m] (2,) that a click ray points at on the rover's ground, or None."""
     hit = ray_plane_intersection(ray_origin, ray_direction, frame)
     return None if hit is None else world_to_ground(hit, frame)
+
+
+def format_pick(target: np.ndarray | None, snapped: tuple[float, float] | None) -> str:
+    """Markdown for the click-to-drive readout: the picked ICR [m, body frame] (or none yet)
+    and where the current mode snaps it (None: the mode drives it as a straight line)."""
+    def metres(value: float) -> str:
+        return f"{round(float(value), 3) + 0.0:+.3f}"  # + 0.0: no "-0.000"
+
+    if target is None:
+        return f"**{PICK_READOUT_LABEL}** no ICR picked. Click the ground in the 3-D view to pick one."
+    text = f"**{PICK_READOUT_LABEL}** picked ICR x {metres(target[0])} m, y {metres(target[1])} m (rover frame)"
+    if snapped is None:
+        return text + "; this mode drives it as a straight line."
+    return text + f"; this mode turns about x {metres(snapped[0])} m, y {metres(snapped[1])} m."
 
 
 def triangulate_polygon(exterior: np.ndarray, holes: list[np.ndarray] | tuple = ()) -> tuple[np.ndarray, np.ndarray]:
@@ -584,8 +608,18 @@ class RoverScene:
         self._click_callback = scene.on_click()(self._on_click)
         self._gui_handles: list = []
         self._icr_speed = 0.1
+        # Each tab's click-to-drive readout, by viser client id; the lock orders their creation
+        # and updates so every line ends on the latest pick.
+        self._pick_readouts: dict[int, viser.GuiMarkdownHandle] = {}
+        self._readout_lock = threading.Lock()
+        self._drive_folder: viser.GuiFolderHandle | None = None
+        self._readout_order = 0.0
         if gui:
             self._build_gui(gui_order)
+            # After on_click above: viser replays messages in order, so a tab that shows its
+            # readout has also applied the click filter.
+            server.on_client_connect(self._add_pick_readout)
+            server.on_client_disconnect(self._drop_pick_readout)
 
     # -- construction helpers ------------------------------------------------------------------
 
@@ -655,6 +689,8 @@ class RoverScene:
             speed, drive, forget, centre, follow, show_odometry, show_truth, show_shadow, show_regions, show_wheels
         ]
         self._shadow_toggle = show_shadow
+        self._drive_folder = folder
+        self._readout_order = float(speed.order) - 0.5  # each tab's readout heads the folder
 
         @speed.on_update
         def _(_event) -> None:
@@ -711,6 +747,45 @@ class RoverScene:
         def _(_event) -> None:
             self.axles.visible = bool(show_wheels.value)
             self.wheel_frame.visible = bool(show_wheels.value)
+
+    # -- click-to-drive readouts (one per tab) ---------------------------------------------------
+
+    def _pick_text(self) -> str:
+        with self._lock:
+            target = None if self._target_icr is None else self._target_icr.copy()
+            mode, policy = self._mode, self._policy
+        return format_pick(target, self._snap(target, mode, policy) if target is not None and mode else None)
+
+    def _add_pick_readout(self, client: viser.ClientHandle) -> None:
+        """viser has registered `client` (its clicks reach on_click from now on): give the tab
+        its readout line at the top of the click-to-drive folder."""
+        with self._readout_lock:
+            if self._closed or self._drive_folder is None or client.client_id in self._pick_readouts:
+                return
+            with self._drive_folder:
+                self._pick_readouts[client.client_id] = client.gui.add_markdown(
+                    self._pick_text(), order=self._readout_order
+                )
+
+    def _drop_pick_readout(self, client: viser.ClientHandle) -> None:
+        with self._readout_lock:
+            self._pick_readouts.pop(client.client_id, None)
+
+    def _refresh_pick_readouts(self) -> None:
+        """Show the current pick (read now, under the readout lock) in every tab's line."""
+        with self._readout_lock:
+            if not self._pick_readouts:
+                return
+            text = self._pick_text()
+            for handle in self._pick_readouts.values():
+                if handle.content != text:
+                    handle.content = text
+
+    @property
+    def pick_readouts(self) -> dict[int, str]:
+        """Each registered tab's click-to-drive readout (markdown), by viser client id."""
+        with self._readout_lock:
+            return {client_id: handle.content for client_id, handle in self._pick_readouts.items()}
 
     # -- public API ----------------------------------------------------------------------------
 
@@ -854,8 +929,19 @@ class RoverScene:
         """Remove this scene's nodes, click callback and GUI. Idempotent."""
         if self._closed:
             return
-        self._closed = True
+        with self._readout_lock:
+            self._closed = True
+            readouts = dict(self._pick_readouts)
+            self._pick_readouts.clear()
         self._scene.remove_click_callback(self._click_callback)
+        connected = self._server.get_clients()
+        for client_id, handle in readouts.items():
+            if client_id not in connected:
+                continue  # the tab left: its GUI went with it
+            try:
+                handle.remove()
+            except Exception:  # the tab is leaving, or the folder's removal took it
+                pass
         for handle in reversed(self._gui_handles):
             try:
                 handle.remove()
@@ -1065,7 +1151,13 @@ class RoverScene:
     # -- clicks ----------------------------------------------------------------------------------
 
     def _on_click(self, event: viser.SceneClickEvent) -> None:
-        self.pick(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+        icr = self.pick(np.asarray(event.ray_origin), np.asarray(event.ray_direction))
+        if icr is None and event.client is not None:
+            event.client.add_notification(
+                "No ICR picked",
+                "That click missed the ground: click on the ground, below the horizon.",
+                auto_close_seconds=4.0,
+            )
 
     def _snap(self, icr: np.ndarray, mode: str, policy: str) -> tuple[float, float] | None:
         """Where the mode's projection puts an ICR [m], or None when it becomes a translation."""
@@ -1079,6 +1171,7 @@ class RoverScene:
         return _finite_icr(solution.icr[0])
 
     def _show_target(self, target: np.ndarray | None, snapped: tuple[float, float] | None) -> None:
+        self._refresh_pick_readouts()
         with self._server.atomic():
             if target is None:
                 self.icr_target.visible = False

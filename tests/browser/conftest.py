@@ -34,6 +34,9 @@ CHROMIUM_ARGS = [
 #: browser slow on two cores, so these are about liveness, never about speed.
 START_DEADLINE = 90.0
 DEADLINE = 30.0
+#: Pause between two polls of a condition [s]: a poll interval, not a synchronisation. Without
+#: it wait_state would ask /api/state back to back and take CPU from the server and the browser.
+POLL_S = 0.02
 VIEWPORT = {"width": 1440, "height": 900}
 _URL_LINE = re.compile(r"Archimede teleop: (http://127\.0\.0\.1:\d+/)")
 
@@ -56,6 +59,7 @@ class TeleopServer:
                 return state
             if time.monotonic() > end:
                 raise AssertionError(f"{what}: not seen within {deadline} s; last state: {state}")
+            time.sleep(POLL_S)  # poll interval of the deadline loop above
 
 
 def start_server(workdir: Path, *extra: str) -> TeleopServer:

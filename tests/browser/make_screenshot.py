@@ -5,15 +5,16 @@ Run by hand (not collected by pytest, never run by the tests):
     .venv/bin/python tests/browser/make_screenshot.py [--output PATH]
 
 It starts `archimede serve` (simulation) on a free 127.0.0.1 port, opens the page in headless
-Chromium, picks General Ackermann, holds W+Q so the rover drives an arc (traces, ICRs, wheel
-arrows visible), waits for the viewer to finish drawing, and saves the screenshot to a temporary
-directory, then copies it to PATH (default: docs/screenshot.png in the repository).
+Chromium, picks General Ackermann, holds W+Q until the rover has driven an arc (traces, ICRs,
+wheel arrows visible), lets go until the viewer shows the rover at rest, turns again until the
+viewer shows it driving, and saves the screenshot to a temporary directory, then copies it to
+PATH (default: docs/screenshot.png in the repository). Every wait is on a condition with a
+deadline; none sleeps.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 import sys
 import tempfile
@@ -22,21 +23,37 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from tests.browser.conftest import CHROMIUM, CHROMIUM_ARGS, VIEWPORT, start_server, stop_server  # noqa: E402
+from tests.browser.conftest import (  # noqa: E402
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    DEADLINE,
+    START_DEADLINE,
+    VIEWPORT,
+    start_server,
+    stop_server,
+)
 
-#: Drive this long before the picture [s] so the traces have some length.
-DRIVE_S = 4.0
-#: The viewer fades the scene in and renders slowly in software; give it this long to settle [s].
-SETTLE_S = 15.0
-#: How long into the second turn the picture is taken [s].
-SHOT_AFTER_S = 3.0
+#: Path length of the first arc, so the traces show [m] (W+Q turns on a tight circle, so this
+#: is distance travelled, not displacement).
+ARC_M = 0.5
+#: How far into the second turn the picture is taken [m of path].
+SHOT_AFTER_M = 0.3
 
 
-def hold(page, seconds: float) -> None:
-    """Hold W+Q (forward and turn left) for `seconds`, then let go."""
+def _xy(state: dict) -> tuple[float, float]:
+    return state["truth_pose"]["x"], state["truth_pose"]["y"]
+
+
+def drive_arc(page, server, metres: float, what: str) -> dict:
+    """Hold W+Q (forward and turn left) until the rover has travelled `metres` of path; returns
+    that state with the keys still held."""
+    start = server.state()["distance_travelled"]
     page.keyboard.down("w")
     page.keyboard.down("q")
-    page.wait_for_timeout(seconds * 1000)
+    return server.wait_state(lambda s: s["distance_travelled"] - start >= metres, what, deadline=START_DEADLINE)
+
+
+def let_go(page) -> None:
     page.keyboard.up("q")
     page.keyboard.up("w")
 
@@ -62,34 +79,44 @@ def main(argv: list[str] | None = None) -> int:
                     headless=True,
                     viewport=VIEWPORT,
                 )
+                # The software-rendered viewer is slow: these bound liveness, not speed.
+                context.set_default_timeout(START_DEADLINE * 1000)
                 page = context.new_page()
                 page.goto(server.url)
                 page.wait_for_function("() => window.teleop && window.teleop.app.latest !== null")
                 page.locator('#modes button[data-mode="general_ackermann"]').click()
                 server.wait_state(lambda s: s["mode"] == "general_ackermann", "general_ackermann")
-                page.frame_locator("#viser-frame").get_by_text("Connected").first.wait_for()
+                viewer = page.frame_locator("#viser-frame")
+                # The tab's own click-to-drive line: the viewer has replayed the scene and viser
+                # has registered the tab.
+                viewer.locator("p", has_text="Click-to-drive:").wait_for()
                 page.locator("#log").click()  # keyboard focus on the page
-                start = server.state()["truth_pose"]
-                hold(page, DRIVE_S)
-                # Let the viewer catch up at rest, then turn again for the picture so the ICRs,
-                # axle lines and wheel arrows are on screen.
-                page.wait_for_timeout(SETTLE_S * 1000)
-                page.keyboard.down("w")
-                page.keyboard.down("q")
-                page.wait_for_timeout(SHOT_AFTER_S * 1000)
-                state = server.state()
-                moved = math.dist((start["x"], start["y"]), (state["truth_pose"]["x"], state["truth_pose"]["y"]))
+                start = server.state()["distance_travelled"]
+                drive_arc(page, server, ARC_M, f"a {ARC_M} m arc")
+                let_go(page)
+                rest = server.wait_state(
+                    lambda s: s["phase"] == "idle" and all(abs(v) < 1e-6 for v in s["twist"].values()),
+                    "the rover at rest",
+                    deadline=DEADLINE,
+                )
+                # The viewer caught up: its pose readout shows where the rover came to rest.
+                for value in _xy(rest):
+                    viewer.get_by_text(f"{value:+.3f}", exact=True).first.wait_for()
+                # Turn again for the picture, so the ICRs, axle lines and wheel arrows are on screen,
+                # once the viewer says the rover is driving.
+                state = drive_arc(page, server, SHOT_AFTER_M, "the second turn under way")
+                viewer.locator("p", has_text="Phase: driving").wait_for()
+                moved = state["distance_travelled"] - start
                 page.evaluate("document.querySelector('.panel').scrollTop = 0")
                 shot = tmp_path / "screenshot.png"
                 page.screenshot(path=str(shot))
-                page.keyboard.up("q")
-                page.keyboard.up("w")
+                let_go(page)
                 context.close()
             args.output.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(shot, args.output)
         finally:
             stop_server(server)
-    print(f"wrote {args.output} (rover moved {moved:.2f} m)")
+    print(f"wrote {args.output} (rover travelled {moved:.2f} m)")
     return 0
 
 

@@ -7,6 +7,7 @@ gamepad through the Gamepad API) and checks the rover through GET /api/state.
 from __future__ import annotations
 
 import math
+import re
 import struct
 
 import pytest
@@ -208,23 +209,48 @@ def test_screenshot_of_the_page_with_the_3d_view(page, teleop_server, tmp_path, 
     assert (width, height) == (viewport["width"], viewport["height"])
 
 
+#: The picked ICR in the viewer's click-to-drive line (app.scene.format_pick), 3 decimals [m].
+_PICKED = re.compile(r"picked ICR x ([+-]\d+\.\d+) m, y ([+-]\d+\.\d+) m")
+
+
+def _pick_readout(viewer):
+    """This tab's click-to-drive line in the viewer panel. The server adds it once viser has
+    registered the tab, after the tab has applied the scene's click filter: from the moment it
+    shows, a click in this tab reaches the scene (an earlier click is dropped)."""
+    readout = viewer.locator("p", has_text="Click-to-drive:")
+    readout.wait_for()
+    return readout
+
+
 def test_clicking_the_ground_picks_an_icr_and_the_viewer_button_drives_about_it(page, teleop_server):
     start = _truth_xy(_ready(page, teleop_server, "symmetric_ackermann"))
     viewer = page.frame_locator("#viser-frame")
-    viewer.get_by_text("Connected").first.wait_for()
-    canvas = viewer.locator("canvas").first
-    box = canvas.bounding_box()
-    # Somewhere on the ground in front of the camera, away from the viewer's own panel.
+    readout = _pick_readout(viewer)
+    if _PICKED.search(readout.text_content()):  # the pick is shared: an earlier tab's is still set
+        viewer.get_by_role("button", name="Forget picked ICR").click()
+        viewer.locator("p", has_text="no ICR picked").wait_for()
+    box = page.locator("#viser-frame").bounding_box()  # the canvas fills the frame
+    # Below the middle of the view, left of the viewer's panel: the camera looks down at the
+    # rover, so this ray meets the ground.
     page.mouse.click(box["x"] + 0.3 * box["width"], box["y"] + 0.7 * box["height"])
-    button = viewer.get_by_role("button", name="Hold to drive about the picked ICR")
-    button.scroll_into_view_if_needed()
-    target = button.bounding_box()
-    page.mouse.move(target["x"] + target["width"] / 2, target["y"] + target["height"] / 2)
+    picked_text = viewer.locator("p", has_text="picked ICR")
+    picked_text.wait_for()
+    picked = tuple(float(v) for v in _PICKED.search(picked_text.text_content()).groups())
+    viewer.get_by_role("button", name="Hold to drive about the picked ICR").hover()
     page.mouse.down()
     try:
-        moved = _wait_moved(teleop_server, start, "the rover moving about the clicked ICR")
-        assert moved["lease_holder"].startswith("viser:")
-        assert moved["icr_commanded"] is not None
+        # The viewer's hold repeats come from a timer in a software-rendered frame, so they can
+        # be further apart than the watchdog: the rover may stop between them. Wait for it to be
+        # seen moved while a hold is driving it (between holds it is idle, with no ICR).
+        moved = teleop_server.wait_state(
+            lambda s: math.dist(_truth_xy(s), start) > MOVED
+            and s["phase"] == "drive"
+            and s["icr_commanded"] is not None
+            and (s["lease_holder"] or "").startswith("viser:"),
+            "the rover moved and driving about the clicked ICR",
+        )
+        commanded = (moved["icr_commanded"]["x"], moved["icr_commanded"]["y"])
+        assert commanded == pytest.approx(picked, abs=1e-3)  # the ICR the click picked
         # Symmetric Ackermann snaps any ICR onto the lateral axis outside the minimum radius.
         assert abs(moved["icr"]["x"]) < 1e-6 and abs(moved["icr"]["y"]) >= 0.76
     finally:
