@@ -1,4 +1,5 @@
-"""Recording analysis in a worker process, off the server's threads.
+"""Recording analysis, and the decoding of a recording for replay, in a worker process, off
+the server's threads.
 
 Reading a recording's MCAP and plotting its report take seconds of pure-Python work for a long
 recording (about 3 s of CPU for 60 s at 100 Hz). In a thread of the server that work would hold
@@ -195,11 +196,7 @@ class AnalysisWorker:
             shared = self._builds.get(key)
             if shared is not None:
                 return shared
-            pool = self._pool
-            if pool is None:
-                pool = self._pool = concurrent.futures.ProcessPoolExecutor(
-                    max_workers=WORKERS, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
-                )
+            pool = self._pool_locked()
             shared = concurrent.futures.Future()
             try:
                 submitted = pool.submit(build_report, str(recording), stamp)
@@ -209,6 +206,44 @@ class AnalysisWorker:
             self._builds[key] = shared
         submitted.add_done_callback(lambda future: self._finish(key, pool, recording, future, shared))
         return shared
+
+    def decode(self, recording: Path) -> concurrent.futures.Future:
+        """The RecordingData of `recording`, decoded in the worker (a replay's data: the MCAP
+        decode is the slow part, seconds of pure Python for a long recording; the server only
+        unpickles the arrays). The future fails with RecordingError or ValueError for a file
+        that is not a readable recording, FileNotFoundError, or WorkerLost."""
+        with self._lock:
+            if self._closed:
+                raise WorkerLost("the analysis worker is stopped: the server is shutting down")
+            pool = self._pool_locked()
+            try:
+                submitted = pool.submit(read_recording, str(recording))
+            except BrokenProcessPool:
+                self._discard(pool)
+                raise WorkerLost(self._lost_message(recording, "had died since the last request", "read")) from None
+        shared: concurrent.futures.Future = concurrent.futures.Future()
+
+        def finish(future: concurrent.futures.Future) -> None:
+            error = None if future.cancelled() else future.exception()
+            if future.cancelled() or isinstance(error, BrokenProcessPool):
+                with self._lock:
+                    self._discard(pool)
+                shared.set_exception(WorkerLost(self._lost_message(recording, "died while reading it", "read")))
+            elif error is not None:
+                shared.set_exception(error)
+            else:
+                shared.set_result(future.result())
+
+        submitted.add_done_callback(finish)
+        return shared
+
+    def _pool_locked(self) -> concurrent.futures.ProcessPoolExecutor:
+        """The worker pool, started now if there is none (holding the lock)."""
+        if self._pool is None:
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=WORKERS, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+            )
+        return self._pool
 
     def _finish(self, key, pool, recording: Path, future: concurrent.futures.Future, shared) -> None:
         """Hand the worker's answer to the shared future (in the pool's manager thread)."""
@@ -238,10 +273,10 @@ class AnalysisWorker:
             self._pool = None
 
     @staticmethod
-    def _lost_message(recording: Path, what: str) -> str:
+    def _lost_message(recording: Path, what: str, job: str = "analysed") -> str:
         return (
             f"the analysis worker process {what} (crashed, or killed: out of memory?) and {recording.name!r} was "
-            "not analysed; a new worker starts with the next request: try again"
+            f"not {job}; a new worker starts with the next request: try again"
         )
 
     def close(self) -> None:

@@ -211,13 +211,15 @@ class Runtime:
         return self._view[0]
 
     def open_replay(self, name: str) -> Replay:
-        """Show recording `name` in the scene instead of the live rover (blocks while it is read:
-        call it off the event loop). Replaces a replay already shown.
+        """Show recording `name` in the scene instead of the live rover (blocks while the
+        analysis worker process decodes it: call it off the event loop). Replaces a replay
+        already shown.
 
         ValueError for a bad name, FileNotFoundError for an unknown one, RecordingError for a
-        file that is not a recording, ValueError for one without ticks."""
+        file that is not a recording, ValueError for one without ticks, WorkerLost when the
+        worker process died."""
         path: Path = self.recorder.path_for(name)
-        replay = Replay.open(path)
+        replay = Replay(self.analysis.decode(path).result())
         with self._replay_lock:
             _, switches = self._view
             self.port.use(ReplayPort(replay))

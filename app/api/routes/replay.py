@@ -4,7 +4,8 @@ While a replay is shown, the viser scene and its panel show the recorded states 
 read-only (their clicks are refused; the e-stop still reaches the live rover). The live control
 loop, GET /api/state and the teleop WebSocket carry on with the live rover. Changing the replay
 needs the token when one is set (it changes what every viewer sees); reading its status does not.
-Plain-def handlers run in the thread pool: opening reads the whole file.
+Plain-def handlers run in the thread pool: opening waits while the analysis worker process
+decodes the whole file (the decode never runs in the server's threads).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, status
 
 from app.api.deps import Driver, RuntimeDep
+from app.analysis_worker import WorkerLost
 from app.api.models import ErrorOut, ReplayOpenIn, ReplaySeekIn, ReplaySpeedIn, ReplayStatusOut
 from app.api.routes.recordings import recording_path
 from app.recording import RecordingError
@@ -51,6 +53,7 @@ def get_replay(runtime: RuntimeDep) -> ReplayStatusOut:
             "model": ErrorOut,
             "description": "The body does not match the schema, or the file is not a readable recording or has no ticks",
         },
+        503: {"model": ErrorOut, "description": "The worker process that decodes recordings died; the next request starts a new one"},
     },
     summary="Show a recording in the 3-D view (paused at its start; replaces any replay shown)",
 )
@@ -62,6 +65,8 @@ def open_replay(runtime: RuntimeDep, body: ReplayOpenIn, _driver: Driver) -> Rep
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(error)) from None
     except (RecordingError, ValueError) as error:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(error)) from None
+    except WorkerLost as error:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, str(error)) from None
     return status_out(replay)
 
 
