@@ -2,7 +2,7 @@
 127.0.0.1 port) and a real headless Chromium driven by Playwright's sync API.
 
 Everything waits by polling a condition against a deadline; nothing sleeps to synchronise.
-Skipped (with the reason) only when /usr/bin/chromium is missing.
+Skipped (with the reason) only when /usr/bin/chromium is missing, and failed then under CI.
 """
 
 from __future__ import annotations
@@ -112,10 +112,18 @@ def stop_server(server: TeleopServer) -> None:
             server.proc.wait()
 
 
+def _no_chromium() -> None:
+    """Skip where a developer has no Chromium; in CI (.ci/run installs it) that is a failure."""
+    message = f"{CHROMIUM} is missing (apt-get install chromium)"
+    if os.environ.get("CI"):
+        pytest.fail(message + "; CI must run the browser tests")
+    pytest.skip(message)
+
+
 @pytest.fixture(scope="module")
 def teleop_server(tmp_path_factory):
     if not CHROMIUM.exists():
-        pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)")
+        _no_chromium()
     server = start_server(tmp_path_factory.mktemp("serve"))
     yield server
     stop_server(server)
@@ -124,7 +132,7 @@ def teleop_server(tmp_path_factory):
 @pytest.fixture(scope="module")
 def browser_context(tmp_path_factory):
     if not CHROMIUM.exists():
-        pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)")
+        _no_chromium()
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
