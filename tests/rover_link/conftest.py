@@ -162,6 +162,23 @@ def wait_rover_stopped(emulator: RosbridgeEmulator, timeout: float = 10.0) -> No
 
 
 
+class Track:
+    """Emulator snapshots collected while waiting (the rover's true path)."""
+
+    def __init__(self, emulator: RosbridgeEmulator) -> None:
+        self.emulator = emulator
+        self.snaps: list = []
+
+    def sample(self):
+        snap = self.emulator.rover()
+        if not self.snaps or snap.stepped_at != self.snaps[-1].stepped_at:
+            self.snaps.append(snap)
+        return snap
+
+    def until(self, kit, condition, what: str):
+        return kit.wait_until(lambda: condition(self.sample()), what=what)
+
+
 @pytest.fixture
 def make_emulator() -> Iterator[Callable[..., RosbridgeEmulator]]:
     started: list[RosbridgeEmulator] = []
@@ -218,4 +235,5 @@ def kit() -> types.SimpleNamespace:
         connect_and_arm=connect_and_arm,
         wait_rover_moving=wait_rover_moving,
         wait_rover_stopped=wait_rover_stopped,
+        Track=Track,
     )

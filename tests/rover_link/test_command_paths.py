@@ -39,23 +39,6 @@ def steered(telemetry, goal: np.ndarray, tol: float = STEER_TOLERANCE) -> bool:
     return telemetry is not None and float(np.max(np.abs(telemetry.steer - goal))) <= tol
 
 
-class Track:
-    """Emulator snapshots collected while waiting (the rover's true path)."""
-
-    def __init__(self, emulator: RosbridgeEmulator) -> None:
-        self.emulator = emulator
-        self.snaps: list = []
-
-    def sample(self):
-        snap = self.emulator.rover()
-        if not self.snaps or snap.stepped_at != self.snaps[-1].stepped_at:
-            self.snaps.append(snap)
-        return snap
-
-    def until(self, kit, condition, what: str):
-        return kit.wait_until(lambda: condition(self.sample()), what=what)
-
-
 def on_circle(pose, centre, radius: float) -> float:
     """Distance of pose (x, y, yaw) from the circle [m]."""
     return abs(math.hypot(pose[0] - centre[0], pose[1] - centre[1]) - radius)
@@ -135,7 +118,7 @@ def test_emulated_steering_never_outruns_the_servo_rate(make_emulator, make_back
     backend = make_backend(emulator, **SERVOS)
     kit.connect_and_arm(backend)
     goal = solve("in_place", np.array([0.0, 0.0, 0.3]), GEOMETRY).steer[0]  # +-58.4 deg, about 1 rad
-    track = Track(emulator)
+    track = kit.Track(emulator)
     with kit.Driver(backend, twist=(0.0, 0.0, 0.0), mode="in_place", steer=goal):
         track.until(kit, lambda s: np.allclose(s.steer, goal, atol=1e-9), "the wheels at the in-place angles")
     rate = EmulatorConfig().steer_rate
@@ -181,7 +164,7 @@ def test_twist_path_resteers_with_a_creep_twist_then_drives_the_arc(emulator, ma
     backend = make_backend(emulator)
     kit.connect_and_arm(backend)
     goal = solve("symmetric_ackermann", ARC, GEOMETRY)
-    track = Track(emulator)
+    track = kit.Track(emulator)
     with kit.Driver(backend, twist=ARC * CREEP, mode="symmetric_ackermann") as driver:
         kit.wait_until(lambda: track.sample() and steered(backend.latest(), goal.steer[0]), what="re-steered")
         crept = len(track.snaps)
@@ -244,7 +227,7 @@ def test_servo_path_resteers_on_the_spot_then_drives_the_arc_with_the_apps_goals
     kit.connect_and_arm(backend)
     goal = solve("symmetric_ackermann", ARC, GEOMETRY)
     steer, speed = goal.steer[0], goal.wheel_speed[0]
-    track = Track(emulator)
+    track = kit.Track(emulator)
     with kit.Driver(backend, twist=np.zeros(3), mode="symmetric_ackermann", steer=steer) as driver:
         kit.wait_until(lambda: track.sample() and steered(backend.latest(), steer), what="re-steered")
         resteer = list(track.snaps)

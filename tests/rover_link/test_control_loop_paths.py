@@ -60,20 +60,6 @@ LOOP_SETTINGS = {"telemetry_timeout_s": 2.0, "linear_accel": 0.25}
 REQUEST_S = 1.0
 
 
-class Track:
-    """Emulator snapshots collected while waiting (the rover's true path)."""
-
-    def __init__(self, emulator) -> None:
-        self.emulator = emulator
-        self.snaps: list = []
-
-    def sample(self):
-        snap = self.emulator.rover()
-        if not self.snaps or snap.stepped_at != self.snaps[-1].stepped_at:
-            self.snaps.append(snap)
-        return snap
-
-
 @pytest.fixture(params=sorted(PATHS))
 def rig(request, make_emulator, make_backend, kit):
     emulator_fields, link_fields = PATHS[request.param]
@@ -123,9 +109,9 @@ def test_status_says_how_each_path_steers(rig):
     assert rig.backend.status().steering is expected
 
 
-def test_symmetric_arc_turns_left_about_its_icr(rig):
+def test_symmetric_arc_turns_left_about_its_icr(rig, kit):
     loop = rig.start("symmetric_ackermann")
-    track = Track(rig.emulator)
+    track = kit.Track(rig.emulator)
     drive_until(loop, ARC, lambda: track.sample().pose[2] > 0.6, "0.6 rad along the arc")
     end = track.snaps[-1].pose
     assert end[1] > 0.0  # to the left
@@ -133,18 +119,18 @@ def test_symmetric_arc_turns_left_about_its_icr(rig):
     assert end[2] == pytest.approx(math.atan2(end[0], ARC_RADIUS - end[1]), abs=HEADING_TOL)
 
 
-def test_parallel_crab_goes_at_20_degrees_without_turning(rig):
+def test_parallel_crab_goes_at_20_degrees_without_turning(rig, kit):
     loop = rig.start("parallel")
-    track = Track(rig.emulator)
+    track = kit.Track(rig.emulator)
     drive_until(loop, CRAB, lambda: math.hypot(*track.sample().pose[:2]) > 0.3, "0.3 m of crab")
     x, y, yaw = track.snaps[-1].pose
     assert math.atan2(y, x) == pytest.approx(CRAB_HEADING, abs=HEADING_TOL)
     assert abs(yaw) < HEADING_TOL
 
 
-def test_in_place_rotation_turns_on_the_spot(rig):
+def test_in_place_rotation_turns_on_the_spot(rig, kit):
     loop = rig.start("in_place")
-    track = Track(rig.emulator)
+    track = kit.Track(rig.emulator)
     drive_until(loop, SPIN, lambda: track.sample().pose[2] > 0.8, "0.8 rad of rotation")
     assert all(math.hypot(*s.pose[:2]) < PATH_TOL for s in track.snaps)
 
@@ -152,7 +138,7 @@ def test_in_place_rotation_turns_on_the_spot(rig):
 def test_mode_switch_ramps_down_stops_switches_then_turns_in_place(rig, kit):
     emulator, backend = rig.emulator, rig.backend
     loop = rig.start("symmetric_ackermann")
-    track = Track(emulator)
+    track = kit.Track(emulator)
     full = solve("symmetric_ackermann", ARC, GEOMETRY)
     def on_the_arc() -> bool:
         snap = track.sample()
