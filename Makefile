@@ -22,10 +22,11 @@ test: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/archimede serve --backend sim --host $(HOST) --port $(PORT)
 
+# Every bench, each with the machine and a calibration, into docs/bench.json; then the README's
+# Performance tables from that file (a few minutes on 2 cores).
 bench: $(STAMP)
-	$(VENV)/bin/archimede bench kinematics
-	$(VENV)/bin/archimede bench sim
-	$(VENV)/bin/archimede bench latency
+	$(VENV)/bin/archimede bench all --json docs/bench.json
+	$(PY) -m bench.readme --json docs/bench.json --readme README.md
 
 scenarios: $(STAMP)
 	$(VENV)/bin/archimede scenario all --out reports

@@ -4,7 +4,8 @@
                     [--allowed-host HOST[:PORT]]... [--allowed-origin SCHEME://HOST[:PORT]]...
                     [--rover-url ws://...] [--rover-config FILE] [--shadow-sim] [--recordings DIR]
     archimede scenario ...      -> sim.cli.main(argv)
-    archimede bench NAME ...    -> bench.NAME.main(argv) (kinematics, sim, latency)
+    archimede bench NAME ...    -> bench.NAME.main(argv) (kinematics, sim, latency; all runs the three;
+                                   --json PATH merges results, machine and calibration into a file)
     archimede campaign ...      -> analysis.campaign.main(argv) (SPEC [--workers N] [--ray ADDRESS] ...)
     archimede report ...        -> analysis.report.main(argv) (recording PATH | gap PATH ...)
 """
@@ -18,7 +19,7 @@ import sys
 
 from pydantic import ValidationError
 
-BENCHES = ("kinematics", "sim", "latency")
+BENCHES = ("kinematics", "sim", "latency", "all")
 #: Commands that hand the rest of the line to another package's main(argv).
 DELEGATED = {"scenario": "sim.cli", "campaign": "analysis.campaign", "report": "analysis.report"}
 #: Exit status for a refused configuration or an unknown command.
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     subparsers = parser.add_subparsers(dest="command", required=True)
     _serve_parser(subparsers)
     subparsers.add_parser("scenario", help="run a simulated scenario (see: archimede scenario --help)")
-    bench = subparsers.add_parser("bench", help="run a benchmark; prints one JSON line")
+    bench = subparsers.add_parser("bench", help="run a benchmark; prints one JSON line (--json PATH also writes a file)")
     bench.add_argument("name", choices=BENCHES)
     subparsers.add_parser("campaign", help="sweep simulated scenarios over a parameter grid (see: archimede campaign --help)")
     subparsers.add_parser("report", help="reports of a recording (see: archimede report --help)")

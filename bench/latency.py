@@ -47,6 +47,7 @@ from websockets.asyncio.client import connect
 from app.recording import SessionRecorder
 from app.state import Phase, RoverState, WheelState
 from backend.interface import WHEEL_NAMES
+from bench import machine
 from kinematics import RoverGeometry, integrate_se2
 from kinematics.inverse import wheel_velocities
 
@@ -367,6 +368,79 @@ async def _analysis_case(url: str, pid: int, path: Path, recording_s: float, sec
     }
 
 
+def measure(viewers=(1, 10, 30), seconds: float = 8.0, drive_hz: float = 20.0, analysis_s: float = 60.0) -> dict:
+    """Start a server, measure each viewer level and (analysis_s > 0) the analysis case, stop it."""
+    with tempfile.TemporaryDirectory(prefix="archimede-bench-") as recordings:
+        recording = None
+        if analysis_s:
+            # Written before the server starts, so the synthesis does not load the machine during a level.
+            recording = Path(recordings) / synthesise_recording(Path(recordings), analysis_s, 100.0)
+        proc, url, startup = start_server("--recordings", recordings)
+        try:
+            info = httpx.get(url + "api/info", timeout=10.0).json()
+            levels = [asyncio.run(_level(url, proc.pid, n, seconds, drive_hz)) for n in viewers]
+            analysis = None
+            if recording is not None:
+                analysis = asyncio.run(_analysis_case(url, proc.pid, recording, analysis_s, seconds, drive_hz))
+        finally:
+            stopping = time.monotonic()
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(30.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            shutdown = time.monotonic() - stopping
+    return {
+        "bench": "latency",
+        "control_rate_hz": info["control_rate_hz"],
+        "control_period_ms": round(1e3 / info["control_rate_hz"], 2),
+        "state_rate_hz": info["state_rate_hz"],
+        "seconds_per_level": seconds,
+        "cpu_count": os.cpu_count(),
+        "startup_s": round(startup, 2),
+        "shutdown_s": round(shutdown, 2),
+        "shutdown_exit_code": proc.returncode,
+        "levels": levels,
+        "analysis": analysis,
+    }
+
+
+def figures(result: dict) -> list[dict]:
+    """The headline figures of a measure() result, for docs/bench.json and the README. None is
+    scaled by the calibration: latency and lateness here are mostly the machine's other load
+    and the scheduler (see `timer_baseline_ms`), not CPU speed."""
+    f = machine.figure
+    items = [f("startup_s", "`archimede serve` start-up to healthy", result["startup_s"], "s"),
+             f("shutdown_s", "shutdown on SIGINT", result["shutdown_s"], "s")]
+    for level in result["levels"]:
+        n = level["viewers"]
+        items += [
+            f(f"viewers_{n}.latency_p50_ms", f"{n} viewers: command→state p50", level["latency_ms"]["p50"], "ms"),
+            f(f"viewers_{n}.latency_p99_ms", f"{n} viewers: command→state p99", level["latency_ms"]["p99"], "ms"),
+            f(f"viewers_{n}.loop_lateness_p50_ms", f"{n} viewers: control-loop lateness p50",
+              level["loop_lateness_ms"].get("p50"), "ms"),
+            f(f"viewers_{n}.loop_lateness_p99_ms", f"{n} viewers: control-loop lateness p99",
+              level["loop_lateness_ms"].get("p99"), "ms"),
+            f(f"viewers_{n}.loop_compute_p50_ms", f"{n} viewers: compute per control tick p50",
+              level["loop_compute_ms"].get("p50"), "ms"),
+            f(f"viewers_{n}.server_cpu_percent", f"{n} viewers: server CPU", level["server_cpu_percent"], "% of a core"),
+            f(f"viewers_{n}.timer_baseline_p99_ms", f"{n} viewers: bare 100 Hz sleep loop's lateness p99 (the machine)",
+              level["timer_baseline_ms"]["p99"], "ms"),
+        ]
+    analysis = result.get("analysis")
+    if analysis:
+        items += [
+            f("analysis.analysis_s_p50", f"analysis of a {analysis['recording_s']:g} s recording through the API, p50",
+              analysis["analysis_s"]["p50"], "s"),
+            f("analysis.loop_lateness_p99_idle_ms", "control-loop lateness p99, nothing else running",
+              analysis["loop_lateness_p99_ms"]["idle"], "ms"),
+            f("analysis.loop_lateness_p99_alongside_ms", "control-loop lateness p99, analyses back to back",
+              analysis["loop_lateness_p99_ms"]["alongside"], "ms"),
+        ]
+    return items
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="archimede bench latency", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -375,53 +449,17 @@ def main(argv=None) -> int:
     parser.add_argument("--drive-hz", type=float, default=20.0, help="drive frames per second")
     parser.add_argument("--analysis-s", type=float, default=60.0,
                         help="length of the recording the analysis case analyses [s]; 0 skips the case")
+    machine.add_json_option(parser)
     args = parser.parse_args(argv)
     counts = [int(v) for v in args.viewers.split(",")]
     if any(c < 0 for c in counts) or not (0 < args.seconds <= 600) or not (1.0 <= args.drive_hz <= 100.0):
         parser.error("viewers must be >= 0, seconds in (0, 600], drive-hz in [1, 100]")
     if not (args.analysis_s == 0 or 3 * SYNTH_IDLE_S <= args.analysis_s <= 600):
         parser.error(f"analysis-s must be 0 (skip) or in [{3 * SYNTH_IDLE_S:g}, 600] s")
-
-    with tempfile.TemporaryDirectory(prefix="archimede-bench-") as recordings:
-        recording = None
-        if args.analysis_s:
-            # Written before the server starts, so the synthesis does not load the machine during a level.
-            recording = Path(recordings) / synthesise_recording(Path(recordings), args.analysis_s, 100.0)
-        proc, url, startup = start_server("--recordings", recordings)
-        try:
-            info = httpx.get(url + "api/info", timeout=10.0).json()
-            levels = [asyncio.run(_level(url, proc.pid, n, args.seconds, args.drive_hz)) for n in counts]
-            analysis = None
-            if recording is not None:
-                analysis = asyncio.run(
-                    _analysis_case(url, proc.pid, recording, args.analysis_s, args.seconds, args.drive_hz)
-                )
-        finally:
-            stopping = time.monotonic()
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(30.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-            shutdown = time.monotonic() - stopping
-    print(
-        json.dumps(
-            {
-                "bench": "latency",
-                "control_rate_hz": info["control_rate_hz"],
-                "control_period_ms": round(1e3 / info["control_rate_hz"], 2),
-                "state_rate_hz": info["state_rate_hz"],
-                "seconds_per_level": args.seconds,
-                "cpu_count": os.cpu_count(),
-                "startup_s": round(startup, 2),
-                "shutdown_s": round(shutdown, 2),
-                "shutdown_exit_code": proc.returncode,
-                "levels": levels,
-                "analysis": analysis,
-            }
-        )
-    )
-    return 0
+    settings = {"viewers": counts, "seconds_per_level": args.seconds, "drive_hz": args.drive_hz,
+                "analysis_recording_s": args.analysis_s}
+    return machine.main_for("latency", args,
+                            lambda: measure(counts, args.seconds, args.drive_hz, args.analysis_s), figures, settings)
 
 
 if __name__ == "__main__":

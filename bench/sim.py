@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import json
 import math
 import platform
 import tempfile
@@ -25,6 +24,7 @@ import time
 import numpy as np
 
 from backend.interface import WheelCommand
+from bench import machine
 from sim.backend import SimBackend
 from sim.terrain import FlatTerrain, HeightfieldTerrain, InclineTerrain
 from sim.world import DT, SimConfig, SimWorld
@@ -114,16 +114,55 @@ def measure(seconds: float = 10.0, repeat: int = 3, scenarios: bool = True) -> d
     return result
 
 
+CASES = (
+    ("rtf_flat", "flat ground"),
+    ("rtf_incline", "incline 15°"),
+    ("rtf_heightfield", "heightfield 256²"),
+    ("rtf_flat_loose", "flat ground, loose soil A (slip model on)"),
+    ("rtf_incline_loose", "incline 15°, loose soil A"),
+    ("rtf_heightfield_loose", "heightfield 256², loose soil A"),
+)
+
+
+def figures(result: dict) -> list[dict]:
+    """The headline figures of a measure() result, for docs/bench.json and the README. A
+    real-time factor's cost is in pure-Python calibration iterations per simulated second: a
+    rough scale only (PyBullet's stepping is C++; the calibration is the interpreter)."""
+    f = machine.figure
+    items = []
+    for key, label in CASES:
+        target = TARGETS.get(key)
+        suffix = f" (target ≥ {target:g}×)" if target else ""
+        items.append(f(key, f"SimWorld.step, {label}{suffix}", result[key], "× real time", "python_loop", "rate", "simulated s"))
+        items.append(f(f"{key}_cpu", "the same per CPU second of the stepping thread", result[f"{key}_cpu"], "× real time"))
+    items += [
+        f("heightfield_build_s", "heightfield world build", result["heightfield_build_s"], "s", "python_loop", "time", "build"),
+        f("rtf_backend_flat", "threaded SimBackend, flat ground, as fast as possible", result["rtf_backend_flat"],
+          "× real time", "python_loop", "rate", "simulated s"),
+        f("backend_wake_delay_ms_p50", "another thread's wake-up delay while the backend steps, p50",
+          result["backend_wake_delay_ms_p50"], "ms"),
+        f("backend_wake_delay_ms_max", "the same, max", result["backend_wake_delay_ms_max"], "ms"),
+    ]
+    if "scenario_all_wall_s" in result:
+        items.append(f("scenario_all_wall_s", "`archimede scenario all`, wall time", result["scenario_all_wall_s"], "s",
+                       "python_loop", "time", "run"))
+    items.append(f("meets_targets", "meets the wall-clock targets (" + ", ".join(f"{k} ≥ {v:g}×" for k, v in TARGETS.items()) + ")",
+                   result["meets_targets"], ""))
+    return items
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="archimede bench sim", description=__doc__)
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
     parser.add_argument("--repeat", type=int, default=3, help="repeats per figure (best is kept)")
     parser.add_argument("--no-scenarios", action="store_true", help="skip the `scenario all` wall time")
+    machine.add_json_option(parser)
     args = parser.parse_args(argv)
     if not (args.seconds >= 1 and args.repeat >= 1):
         parser.error("--seconds must be >= 1 and --repeat >= 1")
-    print(json.dumps(measure(args.seconds, args.repeat, not args.no_scenarios)))
-    return 0
+    settings = {"sim_seconds_per_run": args.seconds, "repeat": args.repeat, "scenarios": not args.no_scenarios}
+    return machine.main_for("sim", args, lambda: measure(args.seconds, args.repeat, not args.no_scenarios),
+                            figures, settings)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,80 @@
+"""`archimede bench all`: every bench in one process, one after the other, each with a
+calibration measured right before it; with --json PATH (what `make bench` does, into
+docs/bench.json) the results, the machine and the calibrations go into that file, from which
+`python -m bench.readme` rewrites the README's Performance tables.
+
+The defaults keep the whole run to a few minutes on 2 cores: kinematics as `bench kinematics`,
+sim as `bench sim` (10 simulated seconds per run, best of 3, and `scenario all`), latency with
+1, 10 and 30 viewers for 8 s each and the analysis case on a 60 s recording. A bench that fails
+is recorded with its error (the file then says the last run of it failed) and the exit status
+is 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import traceback
+from pathlib import Path
+
+from bench import machine
+
+NAMES = ("kinematics", "sim", "latency")
+
+
+def _plan(args) -> dict:
+    from bench import kinematics, latency, sim
+
+    viewers = [int(v) for v in args.latency_viewers.split(",")]
+    return {
+        "kinematics": (lambda: kinematics.measure(), kinematics.figures,
+                       {"mode": "general_ackermann", "policy": "paper", "compare_mode": "outer_ackermann", "repeat": 5}),
+        "sim": (lambda: sim.measure(args.sim_seconds, args.sim_repeat, not args.no_scenarios), sim.figures,
+                {"sim_seconds_per_run": args.sim_seconds, "repeat": args.sim_repeat, "scenarios": not args.no_scenarios}),
+        "latency": (lambda: latency.measure(viewers, args.latency_seconds, 20.0, args.analysis_s), latency.figures,
+                    {"viewers": viewers, "seconds_per_level": args.latency_seconds, "drive_hz": 20.0,
+                     "analysis_recording_s": args.analysis_s}),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="archimede bench all", description=__doc__)
+    parser.add_argument("--only", default=",".join(NAMES), help="comma-separated benches to run")
+    parser.add_argument("--sim-seconds", type=float, default=10.0, help="simulated seconds per sim run")
+    parser.add_argument("--sim-repeat", type=int, default=3, help="repeats per sim figure")
+    parser.add_argument("--no-scenarios", action="store_true", help="skip the `scenario all` wall time")
+    parser.add_argument("--latency-viewers", default="1,10,30", help="comma-separated viewer counts")
+    parser.add_argument("--latency-seconds", type=float, default=8.0, help="measurement window per level [s]")
+    parser.add_argument("--analysis-s", type=float, default=60.0, help="recording length of the analysis case; 0 skips it")
+    machine.add_json_option(parser)
+    args = parser.parse_args(argv)
+    names = [name for name in args.only.split(",") if name]
+    unknown = sorted(set(names) - set(NAMES))
+    if unknown:
+        parser.error(f"unknown bench(es) {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
+    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 600):
+        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 600]")
+    if not (args.analysis_s == 0 or 3.0 <= args.analysis_s <= 600):
+        parser.error("--analysis-s must be 0 (skip) or in [3, 600] s")
+
+    machine_ = machine.machine()
+    plan = _plan(args)
+    entries, failed = {}, []
+    for name in names:
+        measure, figures, settings = plan[name]
+        try:
+            entries[name] = machine.run(name, measure, figures, settings)
+        except Exception as error:  # recorded, not hidden: the file says this bench's last run failed
+            traceback.print_exc()
+            failed.append(name)
+            entries[name] = {"started": machine._now(), "error": f"{type(error).__name__}: {error}", "settings": settings,
+                             "calibration": machine.calibration(), "figures": [], "result": None}
+        print(json.dumps({"bench": name, **({"error": entries[name]["error"]} if name in failed else entries[name]["result"])}),
+              flush=True)
+    if args.json:
+        machine.merge(Path(args.json), entries, machine_)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
