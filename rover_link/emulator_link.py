@@ -16,7 +16,12 @@ can still take back with a TCP reset:
 
 For client -> rover bytes the forwarder also finds WebSocket frame boundaries, so the server
 can learn when each message left the client (`pop_ingress`) and tests can measure how old a
-command was when the rover got it.
+command was when the rover got it. It also notes how each client connection ended, as its own
+socket saw it (`client_endings`): a TCP reset from the client (ECONNRESET) or an orderly close
+(end of stream), so tests can check the client reset its socket rather than trust its word.
+
+The forwarder's own resets set SO_LINGER (on, 0 s) on its sockets with its own code, not the
+client's helper: the emulator stays independent of the code it tests.
 """
 
 from __future__ import annotations
@@ -24,9 +29,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import dataclasses
+import socket
+import struct
+import threading
 import time
-
-from rover_link.rosbridge import reset_socket
 
 #: Read size per socket read [bytes].
 READ_CHUNK = 65536
@@ -34,6 +41,28 @@ READ_CHUNK = 65536
 SLOW_SLICE = 64
 #: End of the HTTP upgrade request that precedes WebSocket frames.
 _HTTP_END = b"\r\n\r\n"
+#: struct linger {l_onoff = 1, l_linger = 0 s}: close() then sends a TCP reset and drops what
+#: the kernel still holds.
+_LINGER_RESET = struct.pack("ii", 1, 0)
+
+
+@dataclasses.dataclass(frozen=True)
+class ClientEnding:
+    """How a client connection ended, as the forwarder's socket saw it.
+
+    t: time.monotonic() [s] when the forwarder saw it; how: "reset" (the client's kernel sent a
+    TCP reset: ECONNRESET on read), "eof" (an orderly close: end of stream) or "error <name>"
+    (another socket error). Connections the forwarder itself reset are not listed.
+    """
+
+    t: float
+    how: str
+
+
+def _reset_on_close(sock: socket.socket) -> None:
+    """Make the next close of sock a TCP reset (the forwarder's own, independent of the client)."""
+    with contextlib.suppress(OSError):  # already closed: nothing left to discard
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, _LINGER_RESET)
 
 
 class _FrameClock:
@@ -133,28 +162,37 @@ class _Session:
             return
         self.upstream_writer = up_writer
         self.link.sessions[up_writer.get_extra_info("sockname")[1]] = self
+        client_pump = self._pump(self.client_reader, self.up, self._clock.feed, self.down, self._client_ended)
         self.tasks = [
-            asyncio.create_task(self._pump(self.client_reader, self.up, self._clock.feed, self.down)),
-            asyncio.create_task(self._pump(up_reader, self.down, None, self.up)),
+            asyncio.create_task(client_pump),
+            asyncio.create_task(self._pump(up_reader, self.down, None, self.up, None)),
             asyncio.create_task(self._forward(self.up, up_writer, slow=True)),
             asyncio.create_task(self._forward(self.down, self.client_writer, slow=False)),
         ]
         await asyncio.gather(*self.tasks, return_exceptions=True)
         self.kill()
 
-    async def _pump(self, reader: asyncio.StreamReader, pipe: _Pipe, observe, reverse: _Pipe) -> None:
+    def _client_ended(self, how: str) -> None:
+        if not self.closed:  # not the forwarder's own reset
+            self.link.note_client_ending(ClientEnding(time.monotonic(), how))
+
+    async def _pump(self, reader: asyncio.StreamReader, pipe: _Pipe, observe, reverse: _Pipe, ended) -> None:
         try:
             while True:
                 data = await reader.read(READ_CHUNK)
                 if not data:
                     pipe.source_eof = True
+                    if ended is not None:
+                        ended("eof")
                     break
                 now = time.monotonic()
                 if observe is not None:
                     observe(data, now)
                 pipe.pending.append((now, data))
                 pipe.wake.set()
-        except OSError:
+        except OSError as error:
+            if ended is not None:
+                ended("reset" if isinstance(error, ConnectionResetError) else f"error {type(error).__name__}")
             pipe.source_reset = True
             if self.link.frozen:
                 # Unacknowledged bytes die with the sender's reset.
@@ -219,7 +257,7 @@ class _Session:
     def _reset_writer(writer: asyncio.StreamWriter) -> None:
         sock = writer.get_extra_info("socket")
         if sock is not None:
-            reset_socket(sock)
+            _reset_on_close(sock)
         writer.transport.abort()
 
     def kill(self) -> None:
@@ -252,6 +290,8 @@ class FaultyLink:
         self._server: asyncio.Server | None = None
         self._all: set[_Session] = set()
         self._handlers: set[asyncio.Task[None]] = set()
+        self._endings: list[ClientEnding] = []
+        self._endings_lock = threading.Lock()  # noted on the emulator's loop, read from any thread
 
     async def start(self) -> int:
         self._server = await asyncio.start_server(self._accept, self.host, self.port, reuse_address=True)
@@ -285,6 +325,16 @@ class FaultyLink:
             raise ValueError(f"slow consumer rate must be > 0 bytes/s or None, got {bytes_per_s}")
         self.slow_bytes_per_s = bytes_per_s
         self._changed()
+
+    def note_client_ending(self, ending: ClientEnding) -> None:
+        with self._endings_lock:
+            self._endings.append(ending)
+
+    def client_endings(self) -> list[ClientEnding]:
+        """How each client connection so far ended (the ones the forwarder reset left out), oldest
+        first. Safe to call from any thread."""
+        with self._endings_lock:
+            return list(self._endings)
 
     def pop_ingress(self, peer_port: int) -> float | None:
         """When the oldest not-yet-claimed message of that connection left the client."""

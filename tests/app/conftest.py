@@ -102,6 +102,7 @@ def start_server(*args: str, env: dict | None = None) -> ServerProcess:
         if time.monotonic() > end:
             server.stop()
             raise RuntimeError(f"server never became healthy: {''.join(stderr_lines)}")
+        time.sleep(POLL_INTERVAL)  # a poll interval inside the deadline loop, not a wait
 
 
 class Teleop:

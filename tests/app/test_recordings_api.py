@@ -21,6 +21,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from app.recording import MCAP_MAGIC, PROJECT_CHANNELS, STANDARD_CHANNELS, read_recording
+from tests.app.conftest import POLL_INTERVAL
 
 #: Bound on waiting for a condition [s]; a healthy run meets it far sooner.
 DEADLINE = 20.0
@@ -53,6 +54,7 @@ def _poll(fetch, predicate, what: str, deadline: float = DEADLINE):
             return value
         if time.monotonic() > end:
             raise AssertionError(f"{what}: not seen within {deadline} s; last: {value}")
+        time.sleep(POLL_INTERVAL)  # a poll interval inside the deadline loop, not a wait
 
 
 @contextlib.contextmanager

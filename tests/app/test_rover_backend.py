@@ -11,6 +11,8 @@ import time
 
 import pytest
 
+from tests.app.conftest import POLL_INTERVAL
+
 #: The e-stop topic the emulated rover listens on and the link is configured to publish.
 ESTOP_TOPIC = "/Archimede/estop"
 DEADLINE = 20.0
@@ -38,6 +40,7 @@ def wait_rover_estopped(emulator: dict, expected: bool) -> None:
     while rover_estopped(emulator) is not expected:
         if time.monotonic() > end:
             raise AssertionError(f"the emulated rover's e-stop did not become {expected} within {DEADLINE} s")
+        time.sleep(POLL_INTERVAL)  # a poll interval inside the deadline loop, not a wait
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +142,6 @@ def test_symmetric_arc_leaves_resteer_and_turns_the_rover_left(path_rig, teleop_
         while (rover := control(emulator, {"cmd": "state"})["rover"])["pose"][2] < 0.5:
             if time.monotonic() > end:
                 raise AssertionError(f"the rover did not turn 0.5 rad on the {path} path: {rover}")
-            time.sleep(0.02)  # poll interval
+            time.sleep(POLL_INTERVAL)  # a poll interval inside the deadline loop, not a wait
     x, y, yaw = rover["pose"]
     assert y > 0.0 and abs(math.hypot(x, y - 1.0) - 1.0) < 0.05  # on the circle about (0, 1 m)

@@ -14,6 +14,8 @@ import pytest
 import websockets.sync.client
 from websockets.exceptions import InvalidStatus
 
+from tests.app.conftest import POLL_INTERVAL
+
 TOKEN = "correct-horse-battery"
 BEARER = {"Authorization": f"Bearer {TOKEN}"}
 
@@ -153,6 +155,7 @@ def test_with_the_token_a_recording_is_made_and_anyone_may_list_download_and_wat
         end = time.monotonic() + 20.0
         while http.get("api/recordings").json()["status"]["written"] < 10:
             assert time.monotonic() < end, "the recorder wrote no ticks within 20 s"
+            time.sleep(POLL_INTERVAL)  # a poll interval inside the deadline loop, not a wait
         assert http.post("api/recordings/stop").json()["complete"] is True
     with token_srv.client() as http:
         assert name in {r["name"] for r in http.get("api/recordings").json()["recordings"]}
@@ -182,11 +185,15 @@ def test_the_api_docs_are_served_without_the_internet(token_srv):
                 "/api/replay", "/api/replay/play", "/api/replay/seek", "/api/replay/speed"} <= set(schema["paths"])
 
 
-def test_ctrl_c_stops_the_server_cleanly(guarded):
-    # Last in this module: it ends the module's server.
-    assert guarded.stop() == 0
+def test_ctrl_c_stops_the_server_cleanly(launch):
+    server = launch(env={"ARCHIMEDE_TOKEN": TOKEN})  # its own: the module's server stays up
+    try:
+        assert server.state()["phase"] == "idle"
+        assert server.stop() == 0
+    finally:
+        server.stop()
     with pytest.raises(httpx.HTTPError):
-        httpx.get(guarded.url + "api/health", timeout=2.0)
+        httpx.get(server.url + "api/health", timeout=2.0)
 
 
 # -- refused configurations and the other commands -------------------------------------------------

@@ -11,6 +11,8 @@ import time
 import httpx
 import pytest
 
+from tests.browser.conftest import POLL_S
+
 #: Bound on waiting for a condition [s] (the browser is slow with software WebGL).
 DEADLINE = 30.0
 
@@ -33,6 +35,7 @@ def _wait_replay(server, predicate, what: str, deadline: float = DEADLINE) -> di
         if time.monotonic() > end:
             status.pop("state", None)
             raise AssertionError(f"{what}: not seen within {deadline} s; last replay status: {status}")
+        time.sleep(POLL_S)  # a poll interval inside the deadline loop, not a wait
 
 
 def _record_from_the_page(page, server) -> str:

@@ -10,6 +10,8 @@ import math
 import re
 import struct
 
+import matplotlib.image
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.browser
@@ -190,23 +192,104 @@ def test_space_latches_the_estop_and_the_page_says_so(page, teleop_server):
     teleop_server.wait_state(lambda s: not s["estop"], "the e-stop released")
 
 
-def test_screenshot_of_the_page_with_the_3d_view(page, teleop_server, tmp_path, viewport):
+#: The ground as the viewer draws it: the grid's warm light grey plane and lines (app.scene:
+#: plane_color (238, 234, 224), cell_color (205, 205, 200)), lit more or less brightly (the
+#: viewer's lighting varies while it loads; at its palest the plane is (247, 246, 242)): at
+#: least GROUND_LUMINANCE bright [0-255], red >= green >= blue and red at least GROUND_WARMTH
+#: above blue. Neither a blank (white or grey-blue) canvas nor a region fill is that colour.
+GROUND_LUMINANCE = 170.0
+GROUND_WARMTH = 3
+#: A pixel whose blue exceeds its red by this much shows a drawn region (the blue region fill
+#: over the ground, (226, 233, 245) at its palest); nothing else in the scene is that blue [0-255].
+REGION_BLUE_EXCESS = 12
+#: Least share of the visible canvas the ground and the regions cover, least spread of
+#: luminance over it [0-255], least number of distinct colours (in 16-level bins per channel).
+#: A blank canvas (one colour) fails them all; the drawn scene clears each several times over.
+MIN_GROUND_SHARE = 0.2
+MIN_REGION_SHARE = 0.02
+MIN_LUMINANCE_STD = 4.0
+MIN_COLOURS = 12
+#: Grid step of the canvas pixels looked at [CSS px], and the least number of them the viewer's
+#: panels must leave uncovered for the check to mean something.
+PIXEL_STEP = 4
+MIN_CANVAS_POINTS = 1000
+
+#: Index, among the viewer's canvases, of its 3-D view: the largest drawing buffer (the others
+#: are an empty placeholder and the panel's small plots).
+_THREE_D_CANVAS_INDEX = """(canvases) => canvases.reduce(
+  (best, c, i) => (c.width * c.height > best[1] ? [i, c.width * c.height] : best), [-1, 0])[0]"""
+#: In the viewer's document: the points of a PIXEL_STEP grid over its 3-D canvas where the
+#: canvas is on top (no panel or notification over it), in the canvas's own CSS pixels.
+_UNCOVERED_CANVAS_POINTS = """(canvas, step) => {
+  const r = canvas.getBoundingClientRect(), points = [];
+  for (let y = r.top + step / 2; y < r.bottom; y += step)
+    for (let x = r.left + step / 2; x < r.right; x += step)
+      if (canvas.ownerDocument.elementFromPoint(x, y) === canvas) points.push([x - r.left, y - r.top]);
+  return points;
+}"""
+
+
+def _three_d_canvas(viewer):
+    """The viewer's 3-D canvas (a locator), once it is shown."""
+    canvases = viewer.locator("canvas")
+    index = canvases.evaluate_all(_THREE_D_CANVAS_INDEX)
+    assert index >= 0, "the viewer has no canvas with a drawing buffer"
+    canvas = canvases.nth(index)
+    canvas.wait_for(state="visible")
+    return canvas
+
+
+def _canvas_pixels(canvas, screenshot) -> np.ndarray:
+    """(N, 3) RGB [0-255] of the screenshot where the 3-D canvas shows, nothing drawn over it."""
+    box = canvas.bounding_box()  # in the page, as the screenshot is
+    points = np.array(canvas.evaluate(_UNCOVERED_CANVAS_POINTS, PIXEL_STEP), dtype=float).reshape(-1, 2)
+    assert len(points) >= MIN_CANVAS_POINTS, f"the viewer's panels cover its canvas: {len(points)} grid points left"
+    image = np.rint(matplotlib.image.imread(screenshot)[..., :3] * 255.0).astype(int)
+    columns = (box["x"] + points[:, 0]).astype(int)
+    rows = (box["y"] + points[:, 1]).astype(int)
+    return image[rows, columns]
+
+
+def assert_scene_drawn(rgb: np.ndarray) -> None:
+    """The canvas pixels (N, 3) show the scene: the ground, a drive-mode region, and spread."""
+    red, green, blue = rgb[:, 0], rgb[:, 1], rgb[:, 2]
+    luminance = 0.299 * red + 0.587 * green + 0.114 * blue
+    ground = np.mean(
+        (luminance >= GROUND_LUMINANCE) & (red >= green) & (green >= blue) & (red - blue >= GROUND_WARMTH)
+    )
+    region = np.mean(blue - red > REGION_BLUE_EXCESS)
+    colours = len(np.unique(rgb // 16, axis=0))
+    seen = (
+        f"ground {ground:.3f} and regions {region:.3f} of the canvas; luminance std {luminance.std():.1f}; "
+        f"{colours} colours; median colour {np.median(rgb, axis=0)}"
+    )
+    assert ground >= MIN_GROUND_SHARE, f"no ground drawn: {seen}"
+    assert region >= MIN_REGION_SHARE, f"no drive-mode region drawn: {seen}"
+    assert luminance.std() >= MIN_LUMINANCE_STD and colours >= MIN_COLOURS, f"a flat canvas: {seen}"
+
+
+def test_screenshot_of_the_page_shows_the_3d_scene_drawn(page, teleop_server, tmp_path, viewport):
     start = _truth_xy(_ready(page, teleop_server, "general_ackermann"))
+    viewer = page.frame_locator("#viser-frame")
     page.keyboard.down("w")
     page.keyboard.down("q")
     try:
         _wait_moved(teleop_server, start, "the rover moving on an arc")
+        # The tab's click-to-drive line shows once it has replayed the scene; its status panel
+        # then follows the live rover.
+        _pick_readout(viewer)
+        viewer.locator("p", has_text="Phase: driving").wait_for()
     finally:
         page.keyboard.up("q")
         page.keyboard.up("w")
-    viewer = page.frame_locator("#viser-frame")
-    viewer.locator("canvas").first.wait_for(state="visible")
+    canvas = _three_d_canvas(viewer)
     path = tmp_path / "teleop.png"
     page.screenshot(path=str(path))
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     width, height = struct.unpack(">II", data[16:24])
     assert (width, height) == (viewport["width"], viewport["height"])
+    assert_scene_drawn(_canvas_pixels(canvas, path))
 
 
 #: The picked ICR in the viewer's click-to-drive line (app.scene.format_pick), 3 decimals [m].

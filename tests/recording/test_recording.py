@@ -32,6 +32,8 @@ from app.serialize import plain
 from kinematics import forward
 
 REPO = Path(__file__).resolve().parents[2]
+#: Pause between two reads of a file being written [s]: a poll interval, not a synchronisation.
+POLL_S = 0.02
 
 
 def _record(directory, states, meta=None, **options) -> Path:
@@ -280,6 +282,7 @@ def test_killed_writer_leaves_a_readable_file(tmp_path):
         deadline = time.monotonic() + 60.0
         while seen < 60 and time.monotonic() < deadline and child.poll() is None:
             seen = len(read_recording(path))  # the file is being written: read what is complete
+            time.sleep(POLL_S)  # a poll interval inside the deadline loop, not a wait
         assert seen >= 60, f"only {seen} ticks reached the disk while recording"
         os.kill(child.pid, signal.SIGKILL)
         child.wait(10.0)

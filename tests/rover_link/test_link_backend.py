@@ -234,6 +234,9 @@ def test_close_sends_zeros_unadvertises_and_is_idempotent(emulator, make_backend
     assert emulator.received("unadvertise", "/Archimede/cmd_vel")
     assert not np.any(kit.twist_of(emulator.commands()[-1].msg))
     kit.wait_until(lambda: emulator.connections() == 0, what="the socket closed")
+    # An orderly close (everything sent was meant to arrive), as the emulator's socket saw it.
+    endings = kit.wait_until(lambda: [e.how for e in emulator.link.client_endings()], what="the connection ending")
+    assert endings == ["eof"]
     backend.close()
 
 

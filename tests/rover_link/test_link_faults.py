@@ -2,7 +2,9 @@
 
 In each: nothing stale reaches the rover (no motion command older than the rover's own 0.5 s
 timeout when it arrives; the emulator stamps when each message left the client and when the
-rover got it), the link state says what happened, and the rover stops.
+rover got it), the link state says what happened, and the rover stops. Where the link gives a
+connection up, the emulator's own socket shows that the client reset it (ECONNRESET), not
+closed it in order: a reset is what makes the kernel drop the commands it still holds.
 """
 
 from __future__ import annotations
@@ -29,6 +31,16 @@ def events_after(backend, t: float) -> list[LinkState]:
     return states
 
 
+def endings_after(emulator, t: float) -> list[str]:
+    """How the client connections that ended after t ended, as the emulator's sockets saw it."""
+    return [e.how for e in emulator.link.client_endings() if e.t > t]
+
+
+def wait_ending(kit, emulator, t: float) -> str:
+    """How the first client connection to end after t ended."""
+    return kit.wait_until(lambda: endings_after(emulator, t), what="the client connection ending")[0]
+
+
 def test_freeze_while_driving_resets_the_link_and_the_held_commands_never_arrive(emulator, make_backend, kit):
     backend = make_backend(emulator)
     kit.connect_and_arm(backend)
@@ -37,6 +49,8 @@ def test_freeze_while_driving_resets_the_link_and_the_held_commands_never_arrive
         frozen_at = time.monotonic()
         emulator.freeze()
         lost = kit.wait_history(backend, LinkState.LOST, after=frozen_at)
+        # The partition holds the commands in flight; only a reset from the client drops them.
+        assert wait_ending(kit, emulator, frozen_at) == "reset"
         kit.wait_rover_stopped(emulator)  # its own timeout: nothing reaches it during the freeze
         emulator.unfreeze()
         kit.wait_link(backend, LinkState.CONNECTED)
@@ -56,6 +70,7 @@ def test_freeze_while_standing_goes_stale_then_lost_on_telemetry_age(emulator, m
         frozen_at = time.monotonic()
         emulator.freeze()
         lost = kit.wait_history(backend, LinkState.LOST, after=frozen_at)
+        assert wait_ending(kit, emulator, frozen_at) == "reset"
         emulator.unfreeze()
         kit.wait_link(backend, LinkState.CONNECTED)
     assert events_after(backend, frozen_at)[:2] == [LinkState.STALE, LinkState.LOST]
@@ -132,6 +147,7 @@ def test_long_latency_with_stamped_commands_lets_the_rover_drop_late_ones(make_e
         slowed_at = time.monotonic()
         emulator.set_delay(0.6)  # longer than the rover's timeout: in-flight commands arrive stale
         kit.wait_history(backend, LinkState.LOST, after=slowed_at)
+        assert wait_ending(kit, emulator, slowed_at) == "reset"
         kit.wait_until(lambda: kit.stale_motion(emulator), what="late commands reaching the rover")
         kit.wait_rover_stopped(emulator)
         emulator.set_delay(0.0)
