@@ -310,9 +310,11 @@ def test_hammered_estop_is_never_outrun_by_a_command(preemptive):
     assert any(o.startswith("refused: e-stop pressed again") for o in outcomes)
 
 
-def test_a_release_under_way_does_not_clear_an_estop_pressed_meanwhile():
+@pytest.mark.parametrize("running", [False, True], ids=["caller_thread", "running_loop"])
+def test_a_release_under_way_does_not_clear_an_estop_pressed_meanwhile(running):
     """The release reads the clock (for the lease) after it began; an e-stop pressed right then,
-    on another client's behalf, must stay latched."""
+    on another client's behalf, must stay latched: applied on the caller's thread (no loop
+    running) and on the running loop's."""
     journal = Journal()
     press = threading.Event()
     loop: ControlLoop | None = None
@@ -325,36 +327,15 @@ def test_a_release_under_way_does_not_clear_an_estop_pressed_meanwhile():
 
     backend = RecordingBackend(journal, clock)
     loop = make_loop(backend, clock)
-    loop.estop("first")
-    press.set()
-    with pytest.raises(EStopLatched, match="pressed again by 'other'"):
-        loop.release_estop("op")
-    assert loop.estop_latched
-    loop.release_estop("op")  # a release that began after both e-stops clears them
-    assert not loop.estop_latched
-
-
-def test_a_release_under_way_on_the_running_loop_does_not_clear_an_estop_pressed_meanwhile():
-    journal = Journal()
-    press = threading.Event()
-    loop: ControlLoop | None = None
-
-    def clock() -> float:
-        if press.is_set() and threading.current_thread() is threading.main_thread():
-            press.clear()
-            estop(loop, journal, "other")
-        return time.monotonic()
-
-    backend = RecordingBackend(journal, clock)
-    loop = make_loop(backend, clock)
-    loop.start()
+    if running:
+        loop.start()
     try:
         loop.estop("first")
         press.set()
         with pytest.raises(EStopLatched, match="pressed again by 'other'"):
             loop.release_estop("op")
         assert loop.estop_latched
-        loop.release_estop("op")
+        loop.release_estop("op")  # a release that began after both e-stops clears them
         assert not loop.estop_latched
     finally:
         loop.stop()
