@@ -262,8 +262,10 @@ def solve_one(sets: ModeSet, geometry: RoverGeometry, twist, steer_now, policy: 
         speed = [w * scale for w in speed]
         ax, ay, az = ax * scale, ay * scale, az * scale
     achieved_x, achieved_y, achieved_zero, _ = _icr(ax, ay, az)
-    if achieved_zero:
+    if achieved_zero:  # a zero command, as in solve.solve
         steer = [min(max(s, lo), hi) for s, lo, hi in zip(steer_now, t.low, t.high)]
+        speed = [0.0] * 4
+        ax, ay, az = 0.0, 0.0, 0.0
     return {
         "twist": [ax, ay, az],
         "icr_commanded": [icr_x, icr_y],

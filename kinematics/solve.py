@@ -168,8 +168,12 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
 
     icr, achieved_zero, _ = icr_of(achieved)
     if np.any(achieved_zero):
+        # What the projection or desaturation left under the zero thresholds is a zero command:
+        # steering held and nothing rolls (wheels rolling at held angles would not realise it).
         held = np.clip(steer_now, geometry.steer_limits[:, 0], geometry.steer_limits[:, 1])
         steer = np.where(achieved_zero[:, None], held, steer)
+        wheel_speed[achieved_zero] = 0.0
+        achieved[achieved_zero] = 0.0
     return Solution(
         mode=drive_mode.name,
         policy=policy,

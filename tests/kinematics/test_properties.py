@@ -52,6 +52,20 @@ def test_forward_of_a_solution_returns_its_twist_with_zero_residual(mode, policy
     assert np.all(residual < 1e-9)
 
 
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_projection_that_lands_on_the_zero_threshold_is_a_zero_command(batched):
+    """Found by hypothesis: (1e-9, 1e-9, 1e-9) in lateral mode projects to a sideways speed of
+    exactly the zero threshold; the wheels then held their angles but rolled, realising no rigid
+    motion. A command left under the thresholds is a zero command: nothing rolls."""
+    steer_now = np.array([0.1, -0.1, 0.2, -0.2])
+    command = np.array([1e-9, 1e-9, 1e-9])
+    sol = solve("lateral", np.stack([command, command]) if batched else command, current_steer=steer_now)
+    assert np.all(sol.twist[0] == 0.0) and np.all(sol.wheel_speed[0] == 0.0)
+    np.testing.assert_array_equal(sol.steer[0], steer_now)
+    twist, residual = forward(sol.steer, sol.wheel_speed)
+    assert np.all(residual < 1e-9)
+
+
 @settings(max_examples=150, deadline=None)
 @given(mode=MODES, policy=POLICY, twist=twist_1, steer=steers)
 def test_single_call_matches_the_batched_path(mode, policy, twist, steer):
