@@ -24,7 +24,7 @@ import sim
 import sim.description
 from app.control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
-from app.scene import RoverScene
+from app.scene import RoverScene, format_pick
 from app.settings import Settings
 from app.state import Phase, RoverState, WheelState
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
@@ -495,6 +495,8 @@ def test_a_click_on_the_ground_picks_the_icr_and_shows_its_snap(server, scene, c
     )
     assert np.allclose(scene.target_icr, (0.5, 0.0), atol=1e-6)
     assert np.allclose(client.nodes["/icr/target"]["position"][:2], (0.5, 0.0), atol=1e-6)
+    # The tab's own readout says what it picked, so a person (and the browser test) can see it.
+    client.poll(lambda m: _markdown(m, "picked ICR x +0.500 m, y +0.000 m") is not None, "the tab's pick readout")
     # Symmetric Ackermann's set is the y axis outside the minimum radius: the snap lands there.
     snapped = np.asarray(client.nodes["/icr/target_snapped"]["position"][:2])
     assert abs(snapped[0]) < 1e-6 and abs(snapped[1]) >= 0.76
@@ -503,6 +505,14 @@ def test_a_click_on_the_ground_picks_the_icr_and_shows_its_snap(server, scene, c
     assert (name, source) == ("drive_icr", "viser:0")
     assert (icr_x, icr_y) == pytest.approx((0.5, 0.0), abs=1e-6)
     assert speed != 0.0
+
+
+def test_the_pick_readout_names_the_pick_and_where_the_mode_turns_about_it():
+    assert "no ICR picked" in format_pick(None, None)
+    assert format_pick(np.array([0.5, -0.0001]), (0.0, 0.7621)).endswith(
+        "picked ICR x +0.500 m, y +0.000 m (rover frame); this mode turns about x +0.000 m, y +0.762 m."
+    )
+    assert format_pick(np.array([-1.0, 2.0]), None).endswith("this mode drives it as a straight line.")
 
 
 def test_no_target_means_no_drive_request(scene, port):
