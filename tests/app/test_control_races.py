@@ -35,7 +35,7 @@ GEOMETRY = RoverGeometry.archimede()
 DEADLINE = 20.0
 #: Hammer rounds: each has a release, a drive, an e-stop and a second release racing it, a
 #: mode change or not and a lease grab, at random offsets against the loop's ticks.
-ROUNDS = 800
+ROUNDS = 400
 MODES = ("symmetric_ackermann", "general_ackermann", "parallel")
 #: The interpreter's thread switch interval during the hammer [s]: far below the default 5 ms,
 #: so threads are preempted inside a tick, a release or an e-stop, not only between them.

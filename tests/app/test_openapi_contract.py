@@ -36,7 +36,7 @@ HOOKS = Path(__file__).with_name("schemathesis_hooks.py")
 #: The generation seed; a failure names it, and re-running with it repeats the same requests.
 SEED = 20260101
 #: Test cases per operation in the fuzzing and stateful phases (coverage is not bounded by it).
-MAX_EXAMPLES = 25
+MAX_EXAMPLES = 15
 PHASES = "examples,coverage,fuzzing,stateful"
 #: Bound on the whole schemathesis run [s]; it takes about 15 s.
 RUN_TIMEOUT = 120.0

@@ -1,7 +1,8 @@
 """Fixtures for the browser tests: a real `archimede serve` process (simulation backend, ephemeral
 127.0.0.1 port) and a real headless Chromium driven by Playwright's sync API.
 
-Everything waits by polling a condition against a deadline; nothing sleeps to synchronise.
+Everything waits by polling a condition against a deadline; nothing sleeps to synchronise. Tabs
+open without the 3-D viewer unless a test asks for it (`viewer_page`).
 Skipped (with the reason) only when /usr/bin/chromium is missing, and failed then under CI.
 """
 
@@ -148,9 +149,21 @@ def browser_context(tmp_path_factory):
         context.close()
 
 
-def open_teleop(context, url: str, init_script: str | None = None):
-    """A new tab on the teleop page, once its socket says connected and a state has arrived."""
+#: The page the 3-D viewer's frame gets in a tab opened without the viewer.
+NO_VIEWER = "<!doctype html><title>viewer left out by the test</title>"
+#: Every request of the viewer's frame (its page, scripts and socket; cross-site or not).
+_VIEWER_REQUEST = re.compile(r"^https?://[^/]+/viser/")
+
+
+def open_teleop(context, url: str, init_script: str | None = None, viewer: bool = False):
+    """A new tab on the teleop page, once its socket says connected and a state has arrived.
+
+    Without `viewer` the 3-D view's frame gets an empty page: software WebGL keeps a core busy
+    for seconds while a viewer loads (shader compiles, meshes), which the tests of the page's own
+    controls do not need. The tests of the viewer open it."""
     page = context.new_page()
+    if not viewer:
+        page.route(_VIEWER_REQUEST, lambda route: route.fulfill(status=200, content_type="text/html", body=NO_VIEWER))
     if init_script:
         page.add_init_script(init_script)
     page.goto(url)
@@ -163,11 +176,11 @@ def open_teleop(context, url: str, init_script: str | None = None):
 
 @pytest.fixture
 def open_page(browser_context, teleop_server):
-    """open_page(init_script=None) -> a connected teleop tab, closed after the test."""
+    """open_page(init_script=None, viewer=False) -> a connected teleop tab, closed after the test."""
     pages = []
 
-    def _open(init_script: str | None = None):
-        pages.append(open_teleop(browser_context, teleop_server.url, init_script))
+    def _open(init_script: str | None = None, viewer: bool = False):
+        pages.append(open_teleop(browser_context, teleop_server.url, init_script, viewer))
         return pages[-1]
 
     yield _open
@@ -177,7 +190,14 @@ def open_page(browser_context, teleop_server):
 
 @pytest.fixture
 def page(open_page):
+    """A teleop tab without the 3-D viewer."""
     return open_page()
+
+
+@pytest.fixture
+def viewer_page(open_page):
+    """A teleop tab with the 3-D viewer."""
+    return open_page(viewer=True)
 
 
 @pytest.fixture

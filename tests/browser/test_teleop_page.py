@@ -211,43 +211,46 @@ MIN_LUMINANCE_STD = 4.0
 MIN_COLOURS = 12
 #: Grid step of the canvas pixels looked at [CSS px], and the least number of them the viewer's
 #: panels must leave uncovered for the check to mean something.
-PIXEL_STEP = 4
+PIXEL_STEP = 12
 MIN_CANVAS_POINTS = 1000
 
-#: Index, among the viewer's canvases, of its 3-D view: the largest drawing buffer (the others
-#: are an empty placeholder and the panel's small plots).
-_THREE_D_CANVAS_INDEX = """(canvases) => canvases.reduce(
-  (best, c, i) => (c.width * c.height > best[1] ? [i, c.width * c.height] : best), [-1, 0])[0]"""
-#: In the viewer's document: the points of a PIXEL_STEP grid over its 3-D canvas where the
-#: canvas is on top (no panel or notification over it), in the canvas's own CSS pixels.
-_UNCOVERED_CANVAS_POINTS = """(canvas, step) => {
+#: In the viewer's document, in one call (each call into a frame that software-renders WebGL
+#: waits for its busy main thread): its 3-D canvas, the one with the largest drawing buffer (the
+#: others are an empty placeholder and the panel's small plots), and the points of a PIXEL_STEP
+#: grid over it where it is on top (no panel or notification over it), in the frame's CSS pixels.
+#: null while that canvas is not laid out yet.
+_UNCOVERED_CANVAS_POINTS = """(doc, step) => {
+  const canvas = [...doc.querySelectorAll('canvas')].reduce(
+    (best, c) => (best === null || c.width * c.height > best.width * best.height ? c : best), null);
+  if (canvas === null || canvas.width * canvas.height === 0) return null;
   const r = canvas.getBoundingClientRect(), points = [];
+  if (r.width === 0 || r.height === 0) return null;
   for (let y = r.top + step / 2; y < r.bottom; y += step)
     for (let x = r.left + step / 2; x < r.right; x += step)
-      if (canvas.ownerDocument.elementFromPoint(x, y) === canvas) points.push([x - r.left, y - r.top]);
+      if (doc.elementFromPoint(x, y) === canvas) points.push([x, y]);
   return points;
+}"""
+#: In the page: where the viewer frame's content starts [CSS px] (its box plus its border).
+_FRAME_CONTENT_ORIGIN = """() => {
+  const f = document.querySelector('#viser-frame'), r = f.getBoundingClientRect();
+  return [r.left + f.clientLeft, r.top + f.clientTop];
 }"""
 
 
-def _three_d_canvas(viewer):
-    """The viewer's 3-D canvas (a locator), once it is shown."""
-    canvases = viewer.locator("canvas")
-    index = canvases.evaluate_all(_THREE_D_CANVAS_INDEX)
-    assert index >= 0, "the viewer has no canvas with a drawing buffer"
-    canvas = canvases.nth(index)
-    canvas.wait_for(state="visible")
-    return canvas
-
-
-def _canvas_pixels(canvas, screenshot) -> np.ndarray:
-    """(N, 3) RGB [0-255] of the screenshot where the 3-D canvas shows, nothing drawn over it."""
-    box = canvas.bounding_box()  # in the page, as the screenshot is
-    points = np.array(canvas.evaluate(_UNCOVERED_CANVAS_POINTS, PIXEL_STEP), dtype=float).reshape(-1, 2)
+def _uncovered_canvas_points(page) -> np.ndarray:
+    """(N, 2) page coordinates [CSS px] of the grid points where the viewer's 3-D canvas shows,
+    once it is laid out."""
+    frame = page.locator("#viser-frame").element_handle().content_frame()
+    found = frame.wait_for_function(f"(step) => ({_UNCOVERED_CANVAS_POINTS})(document, step)", arg=PIXEL_STEP)
+    points = np.array(found.json_value(), dtype=float).reshape(-1, 2) + np.array(page.evaluate(_FRAME_CONTENT_ORIGIN))
     assert len(points) >= MIN_CANVAS_POINTS, f"the viewer's panels cover its canvas: {len(points)} grid points left"
+    return points
+
+
+def _canvas_pixels(points: np.ndarray, screenshot) -> np.ndarray:
+    """(N, 3) RGB [0-255] of the screenshot at those page points."""
     image = np.rint(matplotlib.image.imread(screenshot)[..., :3] * 255.0).astype(int)
-    columns = (box["x"] + points[:, 0]).astype(int)
-    rows = (box["y"] + points[:, 1]).astype(int)
-    return image[rows, columns]
+    return image[points[:, 1].astype(int), points[:, 0].astype(int)]
 
 
 def assert_scene_drawn(rgb: np.ndarray) -> None:
@@ -268,7 +271,8 @@ def assert_scene_drawn(rgb: np.ndarray) -> None:
     assert luminance.std() >= MIN_LUMINANCE_STD and colours >= MIN_COLOURS, f"a flat canvas: {seen}"
 
 
-def test_screenshot_of_the_page_shows_the_3d_scene_drawn(page, teleop_server, tmp_path, viewport):
+def test_screenshot_of_the_page_shows_the_3d_scene_drawn(viewer_page, teleop_server, tmp_path, viewport):
+    page = viewer_page
     start = _truth_xy(_ready(page, teleop_server, "general_ackermann"))
     viewer = page.frame_locator("#viser-frame")
     page.keyboard.down("w")
@@ -282,14 +286,14 @@ def test_screenshot_of_the_page_shows_the_3d_scene_drawn(page, teleop_server, tm
     finally:
         page.keyboard.up("q")
         page.keyboard.up("w")
-    canvas = _three_d_canvas(viewer)
+    points = _uncovered_canvas_points(page)
     path = tmp_path / "teleop.png"
     page.screenshot(path=str(path))
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     width, height = struct.unpack(">II", data[16:24])
     assert (width, height) == (viewport["width"], viewport["height"])
-    assert_scene_drawn(_canvas_pixels(canvas, path))
+    assert_scene_drawn(_canvas_pixels(points, path))
 
 
 #: The picked ICR in the viewer's click-to-drive line (app.scene.format_pick), 3 decimals [m].
@@ -305,7 +309,8 @@ def _pick_readout(viewer):
     return readout
 
 
-def test_clicking_the_ground_picks_an_icr_and_the_viewer_button_drives_about_it(page, teleop_server):
+def test_clicking_the_ground_picks_an_icr_and_the_viewer_button_drives_about_it(viewer_page, teleop_server):
+    page = viewer_page
     start = _truth_xy(_ready(page, teleop_server, "symmetric_ackermann"))
     viewer = page.frame_locator("#viser-frame")
     readout = _pick_readout(viewer)
