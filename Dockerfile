@@ -16,8 +16,9 @@ COPY kinematics ./kinematics
 COPY backend ./backend
 COPY sim ./sim
 COPY rover_link ./rover_link
+COPY recording ./recording
+COPY experiments ./experiments
 COPY app ./app
-COPY analysis ./analysis
 COPY bench ./bench
 COPY frontend_assets ./frontend_assets
 # Editable, so the app finds frontend_assets/ beside its package.

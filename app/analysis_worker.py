@@ -6,7 +6,7 @@ recording (about 3 s of CPU for 60 s at 100 Hz). In a thread of the server that 
 the GIL against the 100 Hz control loop; here it runs in one separate worker process instead.
 The worker is spawned, not forked: the server runs threads (the control loop, viser, PyBullet's
 client), and a forked copy of a threaded process can deadlock on a lock some thread held. It
-imports this module, the recording reader (app.recording: numpy, mcap) and analysis.report
+imports this module, the recording reader (recording: numpy, mcap) and experiments.report
 (matplotlib's Agg canvas, no pyplot), plus the server's entry module as spawning does (app.cli,
 light at import); never the server, viser or PyBullet. So it starts in about a second, on the
 first analysis asked for.
@@ -43,8 +43,9 @@ import threading
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
-from analysis.report import RunSeries, write_report
-from app.recording import RecordingError, read_recording
+from experiments.report import write_report
+from experiments.runs import RunSeries
+from recording import RecordingError, read_recording
 
 #: The report cache, beside the recordings (the listing skips it: it is not a *.mcap file).
 CACHE_DIR = ".analysis"

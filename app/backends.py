@@ -11,9 +11,9 @@ import dataclasses
 import importlib
 
 from backend.interface import Backend, BackendStatus, Telemetry, WheelCommand
+from backend.jsonable import plain
 from kinematics import RoverGeometry
 
-from .serialize import plain
 from .settings import Settings
 
 

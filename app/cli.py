@@ -3,11 +3,11 @@
     archimede serve [--backend sim|rover] [--host 127.0.0.1] [--port 8000] [--token T] [--config FILE]
                     [--allowed-host HOST[:PORT]]... [--allowed-origin SCHEME://HOST[:PORT]]...
                     [--rover-url ws://...] [--rover-config FILE] [--shadow-sim] [--recordings DIR]
-    archimede scenario ...      -> sim.cli.main(argv)
+    archimede scenario ...      -> experiments.scenario_cli.main(argv)
     archimede bench NAME ...    -> bench.NAME.main(argv) (kinematics, sim, latency; all runs the three;
                                    --json PATH merges results, machine and calibration into a file)
-    archimede campaign ...      -> analysis.campaign.main(argv) (SPEC [--workers N] [--ray ADDRESS] ...)
-    archimede report ...        -> analysis.report.main(argv) (recording PATH | gap PATH ...)
+    archimede campaign ...      -> experiments.campaign.main(argv) (SPEC [--workers N] [--ray ADDRESS] ...)
+    archimede report ...        -> experiments.report_cli.main(argv) (recording PATH | gap PATH ...)
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pydantic import ValidationError
 
 BENCHES = ("kinematics", "sim", "latency", "all")
 #: Commands that hand the rest of the line to another package's main(argv).
-DELEGATED = {"scenario": "sim.cli", "campaign": "analysis.campaign", "report": "analysis.report"}
+DELEGATED = {"scenario": "experiments.scenario_cli", "campaign": "experiments.campaign", "report": "experiments.report_cli"}
 #: Exit status for a refused configuration or an unknown command.
 USAGE_ERROR = 2
 

@@ -54,11 +54,11 @@ from backend.interface import (
     Telemetry,
     WheelCommand,
 )
+from backend.state import Phase, RoverState, WheelState
 from kinematics import POLICIES, ControllerConfig, ControlOutput, Odometry, PhaseController, RoverGeometry, get_mode
 
 from .lease import Lease
 from .settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, Settings
-from .state import Phase, RoverState, WheelState
 from .traces import TraceBuffer
 
 log = logging.getLogger(__name__)
@@ -164,7 +164,7 @@ def twist_from_icr(icr_x: float, icr_y: float, speed: float, geometry: RoverGeom
 
 
 class ControlLoop:
-    """Implements app.state.ControlPort; the lease and the diagnostics live here too.
+    """Implements app.port.ControlPort; the lease and the diagnostics live here too.
 
     backend: any backend.interface.Backend (started and closed by the caller).
     clock: the time source [s]; time.monotonic, the same clock backends stamp telemetry with.

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.state import ControlPort, Phase, RoverState
+from app.port import ControlPort
+from backend.state import Phase, RoverState
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
 
 log = logging.getLogger(__name__)

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import RecordingData, read_recording
-from .state import RoverState
+from backend.state import RoverState
+from recording import RecordingData, read_recording
 
 #: Playback speeds the timeline accepts [x real time].
 MIN_SPEED = 0.05
@@ -231,7 +231,7 @@ class Replay:
 
 
 class ReplayPort:
-    """A read-only app.state.ControlPort over a Replay, for the scene and the GUI.
+    """A read-only app.port.ControlPort over a Replay, for the scene and the GUI.
 
     snapshot() gives the replay's current state; clear_traces() clears the view; estop() and
     release_estop() succeed and do nothing (nothing moves); everything that would move the

@@ -25,16 +25,17 @@ from pathlib import Path
 import viser
 
 from backend.interface import Backend
+from backend.state import RoverState
 from kinematics import RoverGeometry
+from recording import SessionRecorder
 
 from .analysis_worker import AnalysisWorker
 from .control import ControlLoop
 from .gui import RoverGui
-from .recording import SessionRecorder
+from .port import ControlPort
 from .replay import Replay, ReplayPort, ReplayReadOnly
 from .scene import RoverScene
 from .settings import Settings
-from .state import ControlPort, RoverState
 from .viser_private import start_private_viser
 
 log = logging.getLogger(__name__)
@@ -49,7 +50,7 @@ REPLAY_NOTICE_ORDER = -10.0
 
 
 class PortSwitch:
-    """The app.state.ControlPort the viser scene and GUI hold: the live control loop, or a
+    """The app.port.ControlPort the viser scene and GUI hold: the live control loop, or a
     ReplayPort while a replay is shown (then everything but the e-stop is refused with
     ReplayReadOnly, which the GUI shows as a notification).
 

@@ -52,7 +52,8 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from app.gui import call_port, shadow_pose, source_of
-from app.state import ControlPort, RoverState
+from app.port import ControlPort
+from backend.state import RoverState
 from kinematics import DRIVE_MODES, RoverGeometry, regions, solve
 
 log = logging.getLogger(__name__)

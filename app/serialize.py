@@ -6,15 +6,11 @@ validates against it. Units: m, rad, s, m/s, rad/s.
 
 from __future__ import annotations
 
-import enum
 import json
-import math
 import threading
-from typing import Any
 
-import numpy as np
-
-from .state import RoverState
+from backend.jsonable import plain
+from backend.state import RoverState
 
 
 def _twist(values: tuple[float, float, float]) -> dict:
@@ -34,25 +30,6 @@ def _pose3(values: tuple[float, ...] | None) -> dict | None:
         return None
     x, y, z, roll, pitch, yaw = values
     return {"x": x, "y": y, "z": z, "roll": roll, "pitch": pitch, "yaw": yaw}
-
-
-def plain(value: Any) -> Any:
-    """Backend details as JSON values: numpy to Python, non-finite floats to None, the rest str."""
-    if value is None or isinstance(value, (bool, str, int)):
-        return value
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.generic):
-        return plain(value.item())
-    if isinstance(value, np.ndarray):
-        return [plain(v) for v in value.tolist()]
-    if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, enum.Enum):
-        return plain(value.value)
-    return str(value)
 
 
 def state_to_dict(state: RoverState) -> dict:

@@ -27,13 +27,14 @@ from fastapi.staticfiles import StaticFiles
 from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from backend.jsonable import plain
+
 from . import relay
 from .api import openapi
 from .api.routes import ROUTERS, analysis, estop, recordings, replay, teleop
 from .guard import HostOriginGuard
 from .hub import StateHub
 from .runtime import BackendFactory, Runtime
-from .serialize import plain
 from .settings import Settings
 
 log = logging.getLogger(__name__)

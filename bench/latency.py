@@ -44,12 +44,12 @@ import viser
 import websockets
 from websockets.asyncio.client import connect
 
-from app.recording import SessionRecorder
-from app.state import Phase, RoverState, WheelState
 from backend.interface import WHEEL_NAMES
+from backend.state import Phase, RoverState, WheelState
 from bench import machine
 from kinematics import RoverGeometry, integrate_se2
 from kinematics.inverse import wheel_velocities
+from recording import SessionRecorder
 
 #: The bench's drive values: vx = BASE + STEP * (k mod CYCLE) [m/s], distinct within a cycle.
 VX_BASE, VX_STEP, VX_CYCLE = 0.05, 0.001, 100

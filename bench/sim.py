@@ -25,6 +25,7 @@ import numpy as np
 
 from backend.interface import WheelCommand
 from bench import machine
+from experiments import scenario_cli
 from sim.backend import SimBackend
 from sim.terrain import FlatTerrain, HeightfieldTerrain, InclineTerrain
 from sim.world import DT, SimConfig, SimWorld
@@ -76,11 +77,9 @@ def _backend_rtf(seconds: float) -> tuple[float, float, float]:
 
 
 def _scenario_all_wall() -> float:
-    from sim import cli
-
     with tempfile.TemporaryDirectory() as out, contextlib.redirect_stdout(io.StringIO()):
         started = time.perf_counter()
-        code = cli.main(["all", "--out", out, "--quiet"])
+        code = scenario_cli.main(["all", "--out", out, "--quiet"])
         wall = time.perf_counter() - started
     if code != 0:
         raise RuntimeError(f"scenario all exited {code}")

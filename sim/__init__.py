@@ -4,8 +4,8 @@ Conventions: REP-103 (x forward, y left, z up), wheel order FL, FR, RL, RR, SI u
 
 Pieces: sim.description (the URDF, shared with the viser scene), sim.terrain (flat, incline,
 heightfield), sim.soils (hard ground, setups A/B, Janosi-Hanamoto slip), sim.sensors (XM430
-encoders), sim.world.SimWorld (synchronous stepping), sim.backend.SimBackend (its own thread),
-sim.scenarios (the paper's experiments), sim.cli (`archimede scenario`).
+encoders), sim.world.SimWorld (synchronous stepping), sim.backend.SimBackend (its own thread).
+The paper's experiments on top of it live in experiments (experiments.scenarios).
 
 Importing `sim` loads nothing heavy; `make_backend` and the submodules import PyBullet.
 """

@@ -11,13 +11,13 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.control import MAX_DRIVE_DURATION
-from app.recording import NAME_PATTERN as _RECORDING_FILE_NAME
 from app.replay import MAX_SPEED as MAX_REPLAY_SPEED
 from app.replay import MIN_SPEED as MIN_REPLAY_SPEED
 from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, Settings
-from app.state import Phase
 from backend.interface import WHEEL_NAMES, LinkState
+from backend.state import Phase
 from kinematics import DRIVE_MODES, POLICIES, Region
+from recording import NAME_PATTERN as _RECORDING_FILE_NAME
 
 #: Largest WebSocket text frame the teleop endpoint accepts [bytes].
 MAX_TELEOP_FRAME = 4096
@@ -31,7 +31,7 @@ WheelName = Literal[tuple(WHEEL_NAMES)]  # type: ignore[valid-type]
 RegionName = Literal[tuple(region.name.lower() for region in Region)]  # type: ignore[valid-type]
 BackendName = Settings.model_fields["backend"].annotation
 
-#: What app.recording.recording_path accepts as a recording name, as one pattern for the schema:
+#: What recording.recording_path accepts as a recording name, as one pattern for the schema:
 #: its NAME_PATTERN (anchored at both ends: OpenAPI patterns are searched) and no "..", a rule it
 #: states in code. test_openapi_contract checks that the two agree.
 RECORDING_NAME_PATTERN = r"^(?!.*\.\.)" + _RECORDING_FILE_NAME.pattern.removeprefix("^")

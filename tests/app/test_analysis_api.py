@@ -22,9 +22,9 @@ import httpx
 import numpy as np
 import pytest
 
-from analysis.metrics import SLIP_MIN_DISTANCE, SLIP_WINDOW
-from analysis.report import SLIP_SKIP
-from app.recording import read_recording
+from experiments.metrics import SLIP_MIN_DISTANCE, SLIP_WINDOW
+from experiments.runs import SLIP_SKIP
+from recording import read_recording
 from tests.app.conftest import DEADLINE, POLL_INTERVAL
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

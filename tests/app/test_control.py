@@ -20,9 +20,9 @@ from app.control import ArmRefused, ControlLoop, EStopLatched, twist_from_icr
 from app.lease import Lease, LeaseError
 from app.serialize import state_to_dict
 from app.settings import Settings
-from app.state import Phase, RoverState
 from app.traces import TraceBuffer
 from backend.interface import Backend, SteeringCommand
+from backend.state import Phase, RoverState
 from kinematics import RoverGeometry
 
 DEADLINE = 20.0

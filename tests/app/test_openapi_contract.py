@@ -27,10 +27,10 @@ from hypothesis import strategies as st
 
 from app.api.deps import CLIENT_ID
 from app.api.models import RECORDING_NAME_PATTERN
-from app.recording import recording_path
 from app.server import MAX_BODY, create_app
 from app.settings import Settings
 from kinematics import DRIVE_MODES, POLICIES
+from recording import recording_path
 
 HOOKS = Path(__file__).with_name("schemathesis_hooks.py")
 #: The generation seed; a failure names it, and re-running with it repeats the same requests.

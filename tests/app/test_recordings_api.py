@@ -20,7 +20,7 @@ import websockets.sync.client
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from app.recording import MCAP_MAGIC, PROJECT_CHANNELS, STANDARD_CHANNELS, read_recording
+from recording import MCAP_MAGIC, PROJECT_CHANNELS, STANDARD_CHANNELS, read_recording
 from tests.app.conftest import POLL_INTERVAL
 
 #: Bound on waiting for a condition [s]; a healthy run meets it far sooner.

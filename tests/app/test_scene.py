@@ -26,7 +26,7 @@ from app.control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
 from app.scene import RoverScene, format_pick
 from app.settings import Settings
-from app.state import Phase, RoverState, WheelState
+from backend.state import Phase, RoverState, WheelState
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
 
 DEADLINE_S = 10.0

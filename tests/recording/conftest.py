@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from app.state import Phase, RoverState, WheelState
+from backend.state import Phase, RoverState, WheelState
 from kinematics import RoverGeometry
 
 GEOMETRY = RoverGeometry.archimede("low_grousers")
@@ -76,8 +76,8 @@ def record_real_session(directory, drive_twist=(0.25, 0.0, 0.0), drive_seconds=1
     """Drive the real control loop over the real (PyBullet, real-time) simulator and record the
     states a sampler thread sees. Returns (RecordingInfo, recorded states)."""
     from app.control import ControlLoop
-    from app.recording import SessionRecorder
     from app.settings import Settings
+    from recording import SessionRecorder
     from sim.backend import SimBackend
     from sim.world import SimConfig
 

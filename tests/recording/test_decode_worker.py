@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.analysis_worker import AnalysisWorker
-from app.recording import RecordingError, SessionRecorder, read_recording
+from recording import RecordingError, SessionRecorder, read_recording
 
 
 @pytest.fixture(scope="module")

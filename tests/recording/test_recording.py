@@ -19,7 +19,9 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from app.recording import (
+from backend.jsonable import plain
+from kinematics import forward
+from recording import (
     PROJECT_CHANNELS,
     STANDARD_CHANNELS,
     RecordingError,
@@ -28,8 +30,6 @@ from app.recording import (
     read_recording,
     recording_path,
 )
-from app.serialize import plain
-from kinematics import forward
 
 REPO = Path(__file__).resolve().parents[2]
 #: Pause between two reads of a file being written [s]: a poll interval, not a synchronisation.
@@ -254,7 +254,7 @@ _CHILD = textwrap.dedent(
     import sys, threading, time
     sys.path.insert(0, {tests!r})
     from conftest import synthetic_state
-    from app.recording import SessionRecorder
+    from recording import SessionRecorder
 
     # Chunks so large that only the time-based flush can put data on disk.
     recorder = SessionRecorder({directory!r}, flush_period=0.2, chunk_bytes=64 * 1024 * 1024)

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from app.recording import SessionRecorder, read_recording
 from app.replay import Replay, ReplayPort, ReplayReadOnly
-from app.serialize import plain
+from backend.jsonable import plain
+from recording import SessionRecorder, read_recording
 
 
 class FakeClock:

@@ -18,8 +18,8 @@ import pytest
 
 from app.control import ControlLoop
 from app.settings import Settings
-from app.state import Phase
 from backend.interface import LinkState, SteeringCommand
+from backend.state import Phase
 from kinematics import RoverGeometry, solve
 
 GEOMETRY = RoverGeometry.archimede()

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sim import cli
-from sim.scenarios import (
+from experiments import scenario_cli
+from experiments.scenarios import (
     FLAT_PATHS,
     nominal_path,
     path_modes,
@@ -159,7 +159,7 @@ def test_the_wheel_set_reaches_the_geometry_and_the_soil():
 
 
 def test_cli_writes_csv_json_and_png(tmp_path):
-    code = cli.main(["quarter_circle", "--length-scale", "0.3", "--out", str(tmp_path), "--quiet"])
+    code = scenario_cli.main(["quarter_circle", "--length-scale", "0.3", "--out", str(tmp_path), "--quiet"])
     assert code == 0
     summary = json.loads((tmp_path / "quarter_circle_hard.json").read_text())
     assert summary["metrics"]["end_error_pct"] < 1.0
@@ -170,7 +170,7 @@ def test_cli_writes_csv_json_and_png(tmp_path):
 
 
 def test_cli_slip_sweep_writes_its_table_and_plot(tmp_path):
-    code = cli.main(
+    code = scenario_cli.main(
         ["slip", "--soil", "B", "--slope", "10", "--wheel-speed", "2", "--duration", "2", "--out", str(tmp_path), "--quiet"]
     )
     assert code == 0
@@ -180,9 +180,9 @@ def test_cli_slip_sweep_writes_its_table_and_plot(tmp_path):
 
 
 def test_cli_bad_arguments_exit_2_with_a_message(tmp_path, capsys):
-    assert cli.main(["uphill", "--out", str(tmp_path), "--quiet"]) == 2
+    assert scenario_cli.main(["uphill", "--out", str(tmp_path), "--quiet"]) == 2
     assert "uphill needs --slope" in capsys.readouterr().err
-    assert cli.main(["crab_line", "--soil", "mud", "--out", str(tmp_path), "--quiet"]) == 2
+    assert scenario_cli.main(["crab_line", "--soil", "mud", "--out", str(tmp_path), "--quiet"]) == 2
     assert "soil must be one of" in capsys.readouterr().err
-    assert cli.main(["quarter_circle", "--mode", "lateral", "--out", str(tmp_path), "--quiet"]) == 2
+    assert scenario_cli.main(["quarter_circle", "--mode", "lateral", "--out", str(tmp_path), "--quiet"]) == 2
     assert "cannot be driven in mode 'lateral'" in capsys.readouterr().err

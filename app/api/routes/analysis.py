@@ -1,7 +1,7 @@
 """Analysis of a recording: its figures of merit as JSON, and the report's plots (PNG) and tables
 (CSV) as files.
 
-The report (analysis.report.write_report) is made once per recording, on the first request, into
+The report (experiments.report.write_report) is made once per recording, on the first request, into
 a cache beside the recordings (<recordings>/.analysis/<recording stem>/), and remade when the
 recording has changed: see app.analysis_worker. It is made in the runtime's analysis worker
 process, never in the server's threads, so decoding the MCAP and plotting cannot take the GIL

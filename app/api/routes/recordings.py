@@ -24,7 +24,7 @@ from app.api.models import (
     RecordingStartIn,
     RecorderStatusOut,
 )
-from app.recording import RecordingError, RecordingInfo
+from recording import RecordingError, RecordingInfo
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])
 

@@ -16,9 +16,9 @@ from app.api.deps import Driver, RuntimeDep
 from app.analysis_worker import WorkerLost
 from app.api.models import ErrorOut, ReplayOpenIn, ReplaySeekIn, ReplaySpeedIn, ReplayStatusOut
 from app.api.routes.recordings import recording_path
-from app.recording import RecordingError
 from app.replay import Replay
 from app.serialize import state_to_dict
+from recording import RecordingError
 
 router = APIRouter(prefix="/api/replay", tags=["replay"])
 

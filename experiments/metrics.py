@@ -12,7 +12,7 @@
 
 Arrays in, numbers or arrays out; inputs are never modified. Lengths [m], times [s], angles
 [rad] unless a name ends in _deg; slip as a fraction in arrays, percent in the *_pct keys.
-Imports nothing of ours.
+Imports nothing of ours but the wheel names (backend.interface).
 """
 
 from __future__ import annotations
@@ -21,12 +21,16 @@ import math
 
 import numpy as np
 
+from backend.interface import WHEEL_NAMES
+
 #: Default slip window [s] and the least reference distance a window needs to count [m].
 SLIP_WINDOW = 0.25
 SLIP_MIN_DISTANCE = 0.005
+#: Start-up transient left out of each driving stretch before slip is measured [s] (the uphill
+#: test's, and the reports' for any run).
+SLIP_SKIP = 1.0
 #: Point-segment distance pairs evaluated at once in path_deviation (bounds the memory).
 DEVIATION_BLOCK = 2_000_000
-WHEEL_NAMES = ("fl", "fr", "rl", "rr")
 
 
 def _points(name: str, values, dims: tuple[int, ...] = (2, 3)) -> np.ndarray:

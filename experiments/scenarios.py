@@ -11,14 +11,14 @@ sensor readings only, and records the truth beside it. Segments of a path end wh
 odometry (what the rover knows) has covered their length, as a script on the real rover would.
 A run may name the drive mode (any mode in which every leg of the path is admissible as
 designed, see path_modes) and the wheel set (where the soil is not a setup that fixes it).
-The figures of merit come from analysis.metrics, the project's one home of that code.
+The figures of merit come from experiments.metrics, the project's one home of that code.
 
 Frames: positions are in the terrain's plane frame, the ground "unrolled": on flat ground the
 world x, y; on the incline, x along the uphill direction and y across it, both in the slope
 plane (planar odometry accumulates along-slope distance, ROVER_MODEL.md section 7).
 Units: m, s, rad; slip as a fraction in the data, percent in the summaries.
 
-    from sim.scenarios import run_scenario
+    from experiments.scenarios import run_scenario
     result = run_scenario("quarter_circle", soil="hard")
     result.metrics["end_error_pct"], result.series["truth_x"]
 """
@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from analysis import metrics as figures
+from experiments import metrics as figures
 from kinematics import DRIVE_MODES, Odometry, RoverGeometry, integrate_se2, solve
 from kinematics.phases import ControllerConfig, PhaseController
 from sim.sensors import SensorConfig
@@ -49,8 +49,8 @@ SLIP_WHEEL_SPEEDS = (1.5, 3.0)
 SLIP_SLOPES_DEG = (5.0, 10.0, 15.0, 20.0)
 #: Driving time of one uphill run [s] and the start-up transient left out of the slip statistics [s].
 UPHILL_DURATION = 6.0
-SLIP_SKIP = 1.0
-#: Slip is measured over windows of this length [s] while driving (analysis.metrics' default).
+SLIP_SKIP = figures.SLIP_SKIP
+#: Slip is measured over windows of this length [s] while driving (experiments.metrics' default).
 SLIP_WINDOW = figures.SLIP_WINDOW
 #: Windows in which the odometry moved less than this [m] carry no slip sample.
 SLIP_MIN_DISTANCE = figures.SLIP_MIN_DISTANCE
@@ -418,7 +418,7 @@ class _Run:
 
 # -- metrics ----------------------------------------------------------------------------------
 def _metrics(series: dict[str, np.ndarray], nominal: np.ndarray, skip: float) -> dict:
-    """The figures of merit (analysis.metrics) of one run's series against its nominal path."""
+    """The figures of merit (experiments.metrics) of one run's series against its nominal path."""
     truth_xy = np.column_stack([series["truth_x"], series["truth_y"]])
     odo_xy = np.column_stack([series["odo_x"], series["odo_y"]])
     end = figures.endpoint_error(odo_xy, truth_xy)
@@ -442,7 +442,7 @@ def _metrics(series: dict[str, np.ndarray], nominal: np.ndarray, skip: float) ->
 
 def slip_samples(series: dict[str, np.ndarray], skip: float = 0.0, window: float = SLIP_WINDOW) -> np.ndarray:
     """Slip fractions s = 1 - (true distance) / (odometry distance) over windows of `window` [s]
-    while driving, leaving out the first `skip` [s] of each drive phase (analysis.metrics.slip_samples).
+    while driving, leaving out the first `skip` [s] of each drive phase (experiments.metrics.slip_samples).
 
     The true distance is the 3D chord of the body's path (along the slope on an incline), the
     odometry's the planar chord of its estimate, which is along-slope distance too.

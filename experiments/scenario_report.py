@@ -1,42 +1,16 @@
-"""Scenario outputs on disk: CSV time series, JSON summaries, PNG plots (matplotlib, Agg canvas)."""
+"""The scenario runner's files: CSV time series, JSON summaries, PNG plots of each run and of the
+slip sweep (`archimede scenario`, experiments.scenario_cli). Positions [m], slip in %.
+"""
 
 from __future__ import annotations
 
 import csv
-import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from sim.scenarios import ScenarioResult, SlipSweepResult
-
-
-def _figure(width: float, height: float):
-    # A bare Figure renders with Agg and leaves pyplot's global state (and the app's) alone.
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=110)
-    return fig, fig.subplots()
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return None if not math.isfinite(float(value)) else float(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
-def write_json(path: Path, data: dict) -> Path:
-    path.write_text(json.dumps(_jsonable(data), indent=2, sort_keys=True) + "\n")
-    return path
+from experiments.output import figure, save, write_json
+from experiments.scenarios import ScenarioResult, SlipSweepResult
 
 
 def write_series_csv(path: Path, result: ScenarioResult) -> Path:
@@ -53,7 +27,8 @@ def write_series_csv(path: Path, result: ScenarioResult) -> Path:
 
 def plot_path(path: Path, result: ScenarioResult) -> Path:
     """Truth vs odometry vs nominal path, in the plane frame."""
-    fig, ax = _figure(6.0, 6.0)
+    fig = figure(6.0, 6.0)
+    ax = fig.subplots()
     s = result.series
     ax.plot(result.nominal[:, 0], result.nominal[:, 1], "--", color="0.55", lw=1.2, label="nominal")
     ax.plot(s["truth_x"], s["truth_y"], color="tab:blue", lw=1.8, label="truth")
@@ -71,14 +46,13 @@ def plot_path(path: Path, result: ScenarioResult) -> Path:
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return save(fig, path)
 
 
 def plot_slip(path: Path, sweep: SlipSweepResult) -> Path:
     """Slip vs slope per setup and wheel speed: median with the interquartile range."""
-    fig, ax = _figure(6.5, 4.5)
+    fig = figure(6.5, 4.5)
+    ax = fig.subplots()
     groups: dict[tuple[str, float], list[dict]] = {}
     for row in sweep.table:
         groups.setdefault((row["setup"], row["wheel_speed"]), []).append(row)
@@ -96,9 +70,7 @@ def plot_slip(path: Path, sweep: SlipSweepResult) -> Path:
     ax.set_title("Uphill slip vs slope", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return save(fig, path)
 
 
 def write_scenario(out_dir: Path, result: ScenarioResult, stem: str | None = None) -> list[Path]:

@@ -1,17 +1,14 @@
-"""The control loop's published state and the port the UI drives it through.
+"""The control loop's published state: one RoverState per tick, its Phase and its WheelStates.
 
-This module is the contract between the control loop (app/control.py), the API
-(app/api/), the viser scene and GUI (app/scene.py, app/gui.py) and the recorder.
-Conventions: REP-103, wheel order FL, FR, RL, RR, SI units, radians.
+Plain frozen types, shared by the control loop that makes them (app.control), the API, scene and
+GUI that show them, and the recorder and the analysis that write and read them back (recording,
+experiments). Conventions: REP-103, wheel order FL, FR, RL, RR, SI units, radians.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import Protocol
-
-import numpy as np
 
 
 class Phase(str, enum.Enum):
@@ -69,30 +66,3 @@ class RoverState:
     odometry_error: float | None  # |odometry - truth| in the plane [m], None without truth
     trace_epoch: int  # increments when the traces are cleared or the rover is reset
     message: str = ""  # what the operator must know: e-stop, fault reason, re-arm needed ("" when fine)
-
-
-class ControlPort(Protocol):
-    """What the GUI and the API may ask of the control loop (thread-safe, never blocking).
-
-    source names the client ("ws:3", "viser:1"); changes are checked against the control lease.
-    """
-
-    def set_mode(self, mode: str, source: str | None = None) -> None: ...
-
-    def set_policy(self, policy: str, source: str | None = None) -> None: ...
-
-    def set_speed_limits(self, max_linear: float, max_angular: float, source: str | None = None) -> None: ...
-
-    def drive(self, twist: np.ndarray, source: str, duration: float | None = None) -> None: ...
-
-    def drive_icr(self, icr_x: float, icr_y: float, speed: float, source: str) -> None: ...
-
-    def estop(self, source: str) -> None: ...
-
-    def release_estop(self, source: str) -> None: ...
-
-    def reset(self, pose: tuple[float, float, float] | None = None, source: str | None = None) -> None: ...
-
-    def clear_traces(self) -> None: ...
-
-    def snapshot(self) -> RoverState: ...

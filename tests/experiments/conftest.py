@@ -12,8 +12,8 @@ from kinematics import RoverGeometry
 
 def _record_session(directory, twist, drive_seconds: float):
     from app.control import ControlLoop
-    from app.recording import SessionRecorder
     from app.settings import Settings
+    from recording import SessionRecorder
     from sim.backend import SimBackend
     from sim.world import SimConfig
 
@@ -65,9 +65,9 @@ def scripted_recording(directory, segments, config=None):
     """Record a session made by stepping a SimWorld directly with scripted wheel goals, one
     control tick every 10 ms, the way the reality-gap twin steps (so the same conditions give
     the same run). segments: [(duration [s], steer (4,) [rad], wheel speed (4,) [rad/s])]."""
-    from app.recording import SessionRecorder
-    from app.state import Phase, RoverState, WheelState
+    from backend.state import Phase, RoverState, WheelState
     from kinematics import Odometry
+    from recording import SessionRecorder
     from sim.world import DT, SimConfig, SimWorld
 
     config = config if config is not None else SimConfig()

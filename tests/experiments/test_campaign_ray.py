@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis import campaign
+from experiments import campaign
 
 #: How long `ray start` / `ray stop` may take on a loaded 2-core machine [s].
 RAY_COMMAND_TIMEOUT = 120

@@ -1,4 +1,4 @@
-"""analysis.metrics on synthetic runs whose answers are known, and against the simulator's runs."""
+"""experiments.metrics on synthetic runs whose answers are known, and against the simulator's runs."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis import metrics
+from experiments import metrics
 from kinematics import RoverGeometry
 
 
@@ -206,10 +206,10 @@ def test_bad_input_is_named():
 
 
 def test_the_scenario_runners_figures_match_a_hand_computation_from_its_raw_series():
-    """The figures of an uphill run, recomputed here from the raw series without analysis.metrics:
+    """The figures of an uphill run, recomputed here from the raw series without experiments.metrics:
     slip s = 1 - (true 3-D distance) / (r x mean |wheel rate| x dt) over the driving phase after
     the settling skip, the end-point error and the truth's path length."""
-    from sim.scenarios import SLIP_SKIP, run_scenario
+    from experiments.scenarios import SLIP_SKIP, run_scenario
 
     result = run_scenario("uphill", soil="A", slope_deg=15.0, wheel_speed=3.0, duration=2.0)
     s = result.series

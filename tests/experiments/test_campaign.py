@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from analysis import campaign
+from experiments import campaign
 
 
 def _spec(tmp_path, text: str):
@@ -19,7 +19,7 @@ def _spec(tmp_path, text: str):
 
 
 def test_the_shipped_slope_sweep_is_the_papers():
-    spec = campaign.load_spec("slope_sweep")  # a bare name finds analysis/specs/slope_sweep.toml
+    spec = campaign.load_spec("slope_sweep")  # a bare name finds experiments/specs/slope_sweep.toml
     points = spec.points()
     assert len(points) == 16 and spec.fixed["scenario"] == "uphill"
     assert sorted({p["slope_deg"] for p in points}) == [5.0, 10.0, 15.0, 20.0]
@@ -74,8 +74,8 @@ def test_missing_spec_lists_the_shipped_ones(tmp_path, capsys):
 
 
 def test_mode_and_wheel_set_axes_follow_what_the_simulator_takes(tmp_path):
-    """Swept as far as sim.scenarios.run_scenario takes them; refused by name otherwise."""
-    from analysis.campaign import _scenario_parameters
+    """Swept as far as experiments.scenarios.run_scenario takes them; refused by name otherwise."""
+    from experiments.campaign import _scenario_parameters
 
     accepted = _scenario_parameters()
     for name, value in (("mode", "parallel"), ("wheel_set", "high_grousers")):

@@ -6,7 +6,7 @@ SPEC is a TOML file:
 
     [campaign]
     name = "slope_sweep"          # names the output directory
-    scenario = "uphill"           # sim.scenarios name (or sweep it as an axis)
+    scenario = "uphill"           # experiments.scenarios name (or sweep it as an axis)
     repeats = 1                   # runs per point; a run's `repeat` seeds its sensor noise
 
     [fixed]                       # parameters every run gets
@@ -20,10 +20,10 @@ SPEC is a TOML file:
 Parameters (fixed or swept): scenario, slope_deg [deg], heading_deg [deg], wheel_speed
 [rad/s], soil ("hard", "A", "B", "tephra", "eac1a"), duration [s], length_scale [-],
 solver_iterations [-], steer_noise [rad], wheel_noise [rad], and mode (drive mode) and
-wheel_set, which need a sim.scenarios.run_scenario that takes them.
+wheel_set, which need an experiments.scenarios.run_scenario that takes them.
 
-Each run is sim.scenarios.run_scenario; its figures of merit come from analysis.report
-(compute_metrics, built on analysis.metrics). Runs go to local worker processes
+Each run is experiments.scenarios.run_scenario; its figures of merit come from experiments.runs
+(compute_metrics, built on experiments.metrics). Runs go to local worker processes
 (concurrent.futures.ProcessPoolExecutor, spawn) by default, or to a Ray cluster with --ray
 ADDRESS (needs the `ray` package and the project installed on the cluster's nodes). Output in
 --out: results.csv and results.json (one row per run: parameters, metrics, wall time, worker,
@@ -49,16 +49,21 @@ from typing import Any
 
 import numpy as np
 
-from analysis import report
+from experiments.output import figure, save, write_csv, write_json, write_rows
+from experiments.runs import RunSeries, compute_metrics, series_columns
+from experiments.scenarios import SCENARIO_NAMES, run_scenario
+from kinematics import DRIVE_MODES
+from sim.sensors import SensorConfig
+from sim.soils import resolve_ground
 
-#: Where the example specs live (analysis/specs/*.toml, shipped with the package).
+#: Where the example specs live (experiments/specs/*.toml, shipped with the package).
 SPECS_DIR = Path(__file__).parent / "specs"
 #: Exit codes of main().
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_NO_RAY = 0, 1, 2, 3
 
 #: Parameter -> (accepted Python types, unit/description). Order is the table's column order.
 PARAMETERS: dict[str, tuple[tuple[type, ...], str]] = {
-    "scenario": ((str,), "sim.scenarios name"),
+    "scenario": ((str,), "experiments.scenarios name"),
     "slope_deg": ((int, float), "incline slope [deg]"),
     "heading_deg": ((int, float), "uphill direction [deg]"),
     "wheel_speed": ((int, float), "drive-wheel speed [rad/s]"),
@@ -74,7 +79,7 @@ PARAMETERS: dict[str, tuple[tuple[type, ...], str]] = {
 #: Parameters handed to run_scenario under their own name (the rest are mapped in run_point).
 _DIRECT = ("slope_deg", "heading_deg", "wheel_speed", "soil", "mode", "wheel_set", "duration", "length_scale",
            "solver_iterations")
-#: Figures of merit copied into each row (flat metrics from analysis.report.compute_metrics).
+#: Figures of merit copied into each row (flat metrics from experiments.runs.compute_metrics).
 ROW_METRICS = ("path_length", "end_error_m", "end_error_pct", "heading_error_deg", "deviation_rms", "deviation_max",
                "slip_median_pct", "slip_q1_pct", "slip_q3_pct", "slip_iqr_pct", "slip_mean_pct", "slip_samples",
                "duration_s")
@@ -124,17 +129,11 @@ def _check_value(name: str, value: Any, where: str) -> Any:
 
 
 def _scenario_parameters() -> set[str]:
-    from sim.scenarios import run_scenario
-
     return set(inspect.signature(run_scenario).parameters)
 
 
 def _check_semantics(spec: CampaignSpec) -> None:
     """Names the simulator knows (scenario, soil, mode, wheel set) and keywords it takes."""
-    from kinematics import DRIVE_MODES
-    from sim.scenarios import SCENARIO_NAMES
-    from sim.soils import resolve_ground
-
     values: dict[str, list[Any]] = {name: [value] for name, value in spec.fixed.items()}
     for name, axis in spec.axes.items():
         values.setdefault(name, []).extend(axis)
@@ -158,7 +157,7 @@ def _check_semantics(spec: CampaignSpec) -> None:
     for name in ("mode", "wheel_set"):
         if name in values and name not in accepted:
             raise SpecError(
-                f"the spec sets {name!r}, but this simulator's sim.scenarios.run_scenario takes no {name!r} "
+                f"the spec sets {name!r}, but this simulator's experiments.scenarios.run_scenario takes no {name!r} "
                 f"parameter yet; remove it from the spec"
             )
 
@@ -206,7 +205,7 @@ def parse_spec(text: str, source: str | None = None) -> CampaignSpec:
 
 
 def load_spec(path: Path | str) -> CampaignSpec:
-    """Read a spec file; a bare name ("slope_sweep") is looked up in analysis/specs/."""
+    """Read a spec file; a bare name ("slope_sweep") is looked up in experiments/specs/."""
     path = Path(path)
     if not path.is_file() and not path.suffix and (SPECS_DIR / f"{path.name}.toml").is_file():
         path = SPECS_DIR / f"{path.name}.toml"
@@ -225,9 +224,6 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
     row.update({name: math.nan for name in ROW_METRICS})
     row.update(resteers=None, timed_out=None, error="", worker_pid=os.getpid(), wall_time_s=math.nan)
     try:
-        from sim.scenarios import run_scenario
-        from sim.sensors import SensorConfig
-
         kwargs = {name: point[name] for name in _DIRECT if name in point}
         if "solver_iterations" in kwargs:
             kwargs["solver_iterations"] = int(kwargs["solver_iterations"])
@@ -237,7 +233,7 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
                 seed=int(point.get("repeat", 0)),
             )
         result = run_scenario(point["scenario"], **kwargs)
-        figures = report.compute_metrics(report.RunSeries.from_scenario(result))
+        figures = compute_metrics(RunSeries.from_scenario(result))
         for name in ROW_METRICS:
             key = "duration" if name == "duration_s" else name
             row[name] = figures.get(key, math.nan)
@@ -247,8 +243,7 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
         row["wheel_set_used"] = result.config.get("wheel_set")
         series_dir = point.get("_series_dir")
         if series_dir:
-            report.write_csv(Path(series_dir) / f"run{point['run']:04d}.csv",
-                             report.series_columns(report.RunSeries.from_scenario(result)))
+            write_csv(Path(series_dir) / f"run{point['run']:04d}.csv", series_columns(RunSeries.from_scenario(result)))
     except Exception as error:  # one bad run must not end the campaign; its row says why
         row["error"] = f"{type(error).__name__}: {error}"
     row["wall_time_s"] = time.perf_counter() - started
@@ -382,8 +377,8 @@ def write_results(out_dir: Path, result: CampaignResult) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [
-        report.write_rows(out_dir / "results.csv", result.rows),
-        report.write_json(
+        write_rows(out_dir / "results.csv", result.rows),
+        write_json(
             out_dir / "results.json",
             {"campaign": result.spec.as_dict(), "executor": result.executor, "workers": result.workers,
              "wall_time_s": result.wall_time_s, "runs": len(result.rows), "failed": len(result.failed),
@@ -411,8 +406,8 @@ def plot_against(path: Path, result: CampaignResult, rows: list[dict], x_axis: s
     for row in rows:
         key = tuple(row.get(name) for name in others)
         groups.setdefault(key, {}).setdefault(float(row[x_axis]), []).append(row)
-    figure = report._figure(7.0, 4.8)
-    ax = figure.add_subplot(1, 1, 1)
+    fig = figure(7.0, 4.8)
+    ax = fig.add_subplot(1, 1, 1)
     offsets = np.linspace(-0.25, 0.25, len(groups)) if len(groups) > 1 else [0.0]
     for offset, (key, by_x) in zip(offsets, sorted(groups.items(), key=lambda kv: repr(kv[0]))):
         xs = np.array(sorted(by_x))
@@ -430,7 +425,7 @@ def plot_against(path: Path, result: CampaignResult, rows: list[dict], x_axis: s
     ax.set_title(f"campaign {result.spec.name}: {metric} against {x_axis}", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    return report._save(figure, path)
+    return save(fig, path)
 
 
 # -- command line -------------------------------------------------------------------------------

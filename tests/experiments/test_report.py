@@ -1,4 +1,5 @@
-"""analysis.report: reports of scenario runs and recordings, and the reality-gap twin."""
+"""experiments.report, experiments.gap and `archimede report`: reports of scenario runs and
+recordings, and the reality-gap twin."""
 
 from __future__ import annotations
 
@@ -9,9 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from analysis import report
-from app.recording import SessionRecorder, read_recording
-from app.state import Phase, RoverState, WheelState
+from backend.state import Phase, RoverState, WheelState
+from experiments import report, report_cli, runs
+from experiments.gap import reality_gap, write_gap_report
+from recording import SessionRecorder, read_recording
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -26,10 +28,10 @@ def _is_png(path) -> bool:
 
 
 def test_report_of_a_scenario_run(tmp_path):
-    from sim.scenarios import run_scenario
+    from experiments.scenarios import run_scenario
 
     result = run_scenario("quarter_circle", length_scale=0.2)
-    run = report.RunSeries.from_scenario(result)
+    run = runs.RunSeries.from_scenario(result)
     out = report.write_report(run, tmp_path, stem="arc")
 
     names = {f.name for f in out["files"]}
@@ -77,7 +79,7 @@ def _slope_recording(directory, slip=0.25, slope_deg=10.0):
 
 def test_report_of_a_recording_with_known_slip(tmp_path):
     data = read_recording(_slope_recording(tmp_path))
-    run = report.RunSeries.from_recording(data)
+    run = runs.RunSeries.from_recording(data)
     out = report.write_report(run, tmp_path / "out", stem="slope")
     m = out["metrics"]
 
@@ -103,21 +105,21 @@ def test_twin_of_a_simulated_session_reproduces_it(scripted_session, tmp_path):
     from sim.terrain import InclineTerrain
 
     data = read_recording(scripted_session)
-    same = report.reality_gap(data, soil="hard")
+    same = reality_gap(data, soil="hard")
     m = same.metrics
     assert m["real_track"] == "truth" and m["real_path_length"] > 0.6
     # Same physics, same commands at the same steps: the twin drives the same path.
     assert m["track_gap_max"] < 1e-3 and m["odometry_gap_max"] < 1e-3
     np.testing.assert_allclose(same.sim.wheel_rate, same.real.wheel_rate, atol=0.05)
 
-    loose = report.reality_gap(data, soil="A", terrain=InclineTerrain(math.radians(10.0)))
+    loose = reality_gap(data, soil="A", terrain=InclineTerrain(math.radians(10.0)))
     g = loose.metrics
     # On loose gravel uphill the same commands fall short: a real gap, and slip in the twin only.
     assert g["track_gap_end"] > 0.05 and g["sim_path_length"] < 0.9 * g["real_path_length"]
     assert g["sim_slip_median_pct"] > 10.0 and abs(g["real_slip_median_pct"]) < 1.0
     assert g["odometry_gap_end"] < 0.05  # the wheels turned the same: the encoders agree
 
-    out = report.write_gap_report(loose, tmp_path, stem="gap")
+    out = write_gap_report(loose, tmp_path, stem="gap")
     saved = json.loads((tmp_path / "gap.json").read_text())
     assert saved["metrics"]["track_gap_end"] == pytest.approx(g["track_gap_end"])
     assert saved["simulation"]["soil"] == "A" and saved["simulation"]["terrain"]["kind"] == "incline"
@@ -128,23 +130,23 @@ def test_twin_of_a_simulated_session_reproduces_it(scripted_session, tmp_path):
 
 def test_reports_of_a_live_session(sim_recording, tmp_path, capsys):
     data = read_recording(sim_recording)
-    run = report.RunSeries.from_recording(data)
-    m = report.compute_metrics(run)
+    run = runs.RunSeries.from_recording(data)
+    m = runs.compute_metrics(run)
     assert m["path_length"] > 0.2 and m["end_error_pct"] < 2.0  # hard flat ground
     assert all(m["residuals"][w]["n"] > 50 for w in ("fl", "fr", "rl", "rr"))
-    gap = report.reality_gap(data, soil="hard")
+    gap = reality_gap(data, soil="hard")
     assert all(math.isfinite(gap.metrics[k]) for k in ("track_gap_rms", "track_gap_end", "odometry_gap_end"))
 
-    assert report.main(["recording", str(sim_recording), "--out", str(tmp_path)]) == 0
+    assert report_cli.main(["recording", str(sim_recording), "--out", str(tmp_path)]) == 0
     files = json.loads(capsys.readouterr().out)["files"]
     assert any(f.endswith("_path.png") for f in files)
-    assert report.main(["gap", str(sim_recording), "--soil", "eac1a", "--out", str(tmp_path)]) == 0
+    assert report_cli.main(["gap", str(sim_recording), "--soil", "eac1a", "--out", str(tmp_path)]) == 0
     assert (tmp_path / f"{sim_recording.stem}_gap.png").is_file()
     capsys.readouterr()
     # Setup B means high grousers; the session ran on low ones: refused, with the way out.
-    assert report.main(["gap", str(sim_recording), "--soil", "B", "--out", str(tmp_path)]) == 2
+    assert report_cli.main(["gap", str(sim_recording), "--soil", "B", "--out", str(tmp_path)]) == 2
     assert "eac1a" in capsys.readouterr().err
-    assert report.main(["recording", str(tmp_path / "missing.mcap")]) == 2
+    assert report_cli.main(["recording", str(tmp_path / "missing.mcap")]) == 2
     assert "no recording" in capsys.readouterr().err
 
 
@@ -153,4 +155,4 @@ def test_reality_gap_needs_ticks(tmp_path):
     recorder.start({})
     info = recorder.stop()
     with pytest.raises(ValueError, match="at least 2"):
-        report.reality_gap(read_recording(tmp_path / info.name))
+        reality_gap(read_recording(tmp_path / info.name))

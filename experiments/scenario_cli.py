@@ -17,8 +17,9 @@ import sys
 import time
 from pathlib import Path
 
-from sim import report
-from sim.scenarios import (
+from experiments import scenario_report
+from experiments.output import write_json
+from experiments.scenarios import (
     FLAT_PATHS,
     SLIP_SLOPES_DEG,
     SLIP_WHEEL_SPEEDS,
@@ -102,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
                 stem = f"{name}_{soil}" + (f"_{slope:g}deg" if slope is not None else "") + (
                     f"_{speed:g}rads" if speed is not None else ""
                 ) + (f"_{args.mode}" if args.mode else "") + (f"_{args.wheel_set}" if args.wheel_set else "")
-                files = report.write_scenario(args.out, result, stem=stem)
+                files = scenario_report.write_scenario(args.out, result, stem=stem)
                 summary["runs"].append({**result.summary(), "files": [f.name for f in files]})
                 bar.update(1)
                 _print_run(result)
@@ -122,14 +123,14 @@ def main(argv: list[str] | None = None) -> int:
                 wheel_set=args.wheel_set, on_run=tick,
             )
             bar.close()
-            files = report.write_sweep(args.out, sweep)
+            files = scenario_report.write_sweep(args.out, sweep)
             summary["slip"] = {**sweep.summary(), "files": [f.name for f in files]}
             _print_sweep(sweep)
     except ValueError as error:
         print(f"archimede scenario: error: {error}", file=sys.stderr)
         return 2
     summary["wall_time_s"] = time.perf_counter() - started
-    report.write_json(args.out / "summary.json", summary)
+    write_json(args.out / "summary.json", summary)
     print(f"wrote {args.out}/ in {summary['wall_time_s']:.1f} s")
     return 0
 
