@@ -56,10 +56,10 @@ from backend.interface import (
 )
 from kinematics import POLICIES, ControllerConfig, ControlOutput, Odometry, PhaseController, RoverGeometry, get_mode
 
-from .lease import Lease
-from .settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, Settings
-from .state import Phase, RoverState, WheelState
-from .traces import TraceBuffer
+from ..lease import Lease
+from ..settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, Settings
+from ..state import Phase, RoverState, WheelState
+from ..traces import TraceBuffer
 
 log = logging.getLogger(__name__)
 
