@@ -1,7 +1,42 @@
-"""The server-side control loop (loop.py), as a package."""
+"""The server-side control loop: operator command -> drive mode -> kinematics.PhaseController ->
+backend, and telemetry -> least-squares odometry -> RoverState, at a fixed rate on one thread.
+
+ControlLoop (loop.py) is the façade and implements app.state.ControlPort; each of its jobs is a
+module:
+- inputs: what the operator asks for (mode, policy, speed limits, drive request, reset) and the
+  checks of those inputs;
+- mailbox: the e-stop release and the arm, queued to the loop thread and awaited with a deadline
+  (REQUEST_DEADLINE);
+- schedule: the tick clock (lateness, skipped ticks) and the drive request's watchdog;
+- safety: the e-stop latch with its generation counter, the send lock, arming, faults and the
+  safe state they lead to;
+- estimator: telemetry -> odometry, truth, distance travelled and traces;
+- publishing: the published copy of each tick, RoverState, tick hooks and listeners;
+- diagnostics: tick timing statistics.
+
+Conventions: REP-103, wheel order FL, FR, RL, RR, SI units and radians; times are
+time.monotonic() [s] unless named otherwise.
+"""
 
 from backend.interface import ArmRefused
 
-from .loop import MAX_DRIVE_DURATION, REQUEST_DEADLINE, ControlLoop, EStopLatched, twist_from_icr
+from .diagnostics import DIAGNOSTIC_WINDOW
+from .estimator import ENCODER_JUMP_SLACK, RESET_SETTLE, TRACE_MIN_STEP
+from .inputs import MAX_DRIVE_DURATION, twist_from_icr
+from .loop import ControlLoop, controller_config
+from .mailbox import REQUEST_DEADLINE  # a copy: the mailbox reads app.control.mailbox.REQUEST_DEADLINE
+from .safety import EStopLatched
 
-__all__ = ["MAX_DRIVE_DURATION", "REQUEST_DEADLINE", "ArmRefused", "ControlLoop", "EStopLatched", "twist_from_icr"]
+__all__ = [
+    "DIAGNOSTIC_WINDOW",
+    "ENCODER_JUMP_SLACK",
+    "MAX_DRIVE_DURATION",
+    "REQUEST_DEADLINE",
+    "RESET_SETTLE",
+    "TRACE_MIN_STEP",
+    "ArmRefused",
+    "ControlLoop",
+    "EStopLatched",
+    "controller_config",
+    "twist_from_icr",
+]

@@ -425,7 +425,7 @@ def test_stop_returns_only_when_no_tick_can_send_any_more():
 
 
 def test_a_release_the_loop_cannot_take_is_withdrawn_and_refused(monkeypatch):
-    monkeypatch.setattr("app.control.REQUEST_DEADLINE", 0.05)
+    monkeypatch.setattr("app.control.mailbox.REQUEST_DEADLINE", 0.05)
     journal = Journal()
     backend = RecordingBackend(journal)
     loop = make_loop(backend)
