@@ -1,8 +1,9 @@
 """A rosbridge v2 emulator with a fake Archimede behind it, for tests and demos (not rosbridge).
 
-    python -m rover_link.emulator --port 9090 [--control-port 9091] [--ros-version 2]
+    python -m devtools.rover_emulator --port 9090 [--control-port 9091] [--ros-version 2]
 
-prints one JSON line {"url", "port", "control_port"} and serves until interrupted.
+(from a checkout: devtools/ is not in the wheel) prints one JSON line {"url", "port",
+"control_port"} and serves until interrupted (devtools.rover_emulator.cli).
 
 Protocol (as rosbridge_server does it): advertise / unadvertise, publish (missing fields take
 defaults, unknown or wrongly typed fields are refused), subscribe / unsubscribe with
@@ -11,7 +12,7 @@ messages (level error by default) for bad JSON, unknown ops, bad type strings, t
 unknown topics and services. ROS 1 mode wants pkg/Type and {secs, nsecs}; ROS 2 mode also takes
 pkg/msg/Type and uses {sec, nanosec}.
 
-The fake rover (emulator_rover.FakeRover) speaks the AUTHORS' conventions (ROVER_MODEL.md §9),
+The fake rover (rover.FakeRover) speaks the AUTHORS' conventions (ROVER_MODEL.md §9),
 written down there and not imported from the client: joints Archimede_{fl,fr,bl,br}_{steer,drive}_joint
 published in motor order BR, FR, BL, FL, right-side drive joints sign-inverted, mode names as the
 authors spell them. It takes /Archimede/cmd_vel through a model of the authors' onboard
@@ -22,7 +23,7 @@ servos' rate limit; the body moves by the actual steering and wheel speeds. It s
 when no command arrived for command_timeout_s (0.5 s), drops TwistStamped commands older than
 that, and latches on an optional std_msgs/Bool e-stop topic.
 
-Faults (emulator_link.FaultyLink): freeze, delay, slow consumer, drop, restart; plus corrupt
+Faults (link.FaultyLink): freeze, delay, slow consumer, drop, restart; plus corrupt
 telemetry and raw injected frames. Use them from Python (RosbridgeEmulator methods) or over the
 control port: one JSON object per line, e.g. {"cmd": "freeze"}, answered by {"ok": true, ...}.
 
@@ -33,7 +34,6 @@ difference is how stale the command was on arrival.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import collections
 import contextlib
@@ -41,8 +41,6 @@ import dataclasses
 import json
 import logging
 import math
-import signal
-import sys
 import threading
 import time
 from typing import Any, Callable
@@ -50,10 +48,10 @@ from typing import Any, Callable
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
-from kinematics.geometry import ARCHIMEDE_SERVO_SPEED
-from rover_link import emulator_schema as schema
-from rover_link.emulator_link import FaultyLink
-from rover_link.emulator_rover import (
+from devtools.rover_emulator import schema
+from devtools.rover_emulator.body import SERVO_SPEED
+from devtools.rover_emulator.link import FaultyLink
+from devtools.rover_emulator.rover import (
     AUTHORS_MODES,
     CORRUPTIONS,
     CommandUse,
@@ -73,11 +71,12 @@ __all__ = [
     "RosbridgeEmulator",
     "RoverSnapshot",
     "ServoGoals",
+    "serve_control",
 ]
 
 #: The emulator's WebSocket server log. Faults make handshakes fail on purpose, which websockets
 #: reports at ERROR with a traceback; only real trouble (CRITICAL) is worth showing.
-_WS_LOG = logging.getLogger("rover_link.emulator.websockets")
+_WS_LOG = logging.getLogger("devtools.rover_emulator.websockets")
 #: Status levels in rosbridge's order; a client sees a status at or below its level.
 _LEVELS = {"none": 0, "error": 1, "warning": 2, "info": 3}
 _OPS = ("advertise", "unadvertise", "publish", "subscribe", "unsubscribe", "call_service", "set_level")
@@ -113,7 +112,7 @@ class EmulatorConfig:
     onboard_kinematics: bool = True
     onboard_hz: float = 10.0
     #: Steering slew limit [rad/s]: the XM430-W350's no-load speed at 12 V.
-    steer_rate: float = ARCHIMEDE_SERVO_SPEED
+    steer_rate: float = SERVO_SPEED
     #: Drive-wheel acceleration limit [rad/s^2]; None: the wheels follow their goal at once.
     wheel_accel: float | None = None
 
@@ -720,7 +719,7 @@ class RosbridgeEmulator:
         return self._rover
 
 
-# ---- control port and command line ---------------------------------------------------------
+# ---- control port ----------------------------------------------------------------------------
 
 
 def _control(emulator: RosbridgeEmulator, request: dict[str, Any]) -> dict[str, Any]:
@@ -766,7 +765,10 @@ def _control(emulator: RosbridgeEmulator, request: dict[str, Any]) -> dict[str, 
     return {"ok": True}
 
 
-async def _serve_control(emulator: RosbridgeEmulator, port: int) -> asyncio.Server:
+async def serve_control(emulator: RosbridgeEmulator, port: int) -> asyncio.Server:
+    """The control port on 127.0.0.1:port (0: any free port), on the running loop: one JSON
+    request per line, one JSON reply per line."""
+
     async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         with contextlib.suppress(OSError):
             while line := await reader.readline():
@@ -782,55 +784,3 @@ async def _serve_control(emulator: RosbridgeEmulator, port: int) -> asyncio.Serv
         writer.close()
 
     return await asyncio.start_server(handle, "127.0.0.1", port, reuse_address=True)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m rover_link.emulator", description=__doc__.split("\n")[0])
-    parser.add_argument("--port", type=int, default=9090, help="rosbridge WebSocket port (0: any free port)")
-    parser.add_argument("--control-port", type=int, default=0, help="JSON-lines fault control port (0: any)")
-    parser.add_argument("--ros-version", type=int, choices=(1, 2), default=1)
-    parser.add_argument("--cmd-vel-type", default="geometry_msgs/Twist")
-    parser.add_argument("--mocap-topic", default=None, help="publish ground truth (PoseStamped) here")
-    parser.add_argument("--estop-topic", default=None, help="accept std_msgs/Bool e-stop here")
-    parser.add_argument(
-        "--no-onboard-kinematics",
-        action="store_true",
-        help="stop the authors' kinematics node: only servo goals on cmd_vel_motors move the rover "
-        "(the link's command.path = \"servos\")",
-    )
-    parser.add_argument("--steer-rate", type=float, default=ARCHIMEDE_SERVO_SPEED, help="steering slew limit [rad/s]")
-    parser.add_argument(
-        "--wheel-accel", type=float, default=None, help="drive-wheel acceleration limit [rad/s^2] (default: instant)"
-    )
-    args = parser.parse_args(argv)
-    config = EmulatorConfig(
-        port=args.port,
-        ros_version=args.ros_version,
-        cmd_vel_type=args.cmd_vel_type,
-        mocap_topic=args.mocap_topic,
-        estop_topic=args.estop_topic,
-        onboard_kinematics=not args.no_onboard_kinematics,
-        steer_rate=args.steer_rate,
-        wheel_accel=args.wheel_accel,
-    )
-
-    async def run() -> None:
-        emulator = RosbridgeEmulator(config)
-        port = await emulator.start_async()
-        control = await _serve_control(emulator, args.control_port)
-        control_port = control.sockets[0].getsockname()[1]
-        print(json.dumps({"url": f"ws://127.0.0.1:{port}", "port": port, "control_port": control_port}), flush=True)
-        stop = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-        await stop.wait()
-        control.close()
-        await emulator.stop_async()
-
-    asyncio.run(run())
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

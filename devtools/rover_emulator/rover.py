@@ -15,8 +15,9 @@ Two ways to command the rover, as on the real one:
 The servos slew the steering at steer_rate (the XM430's ~4.8 rad/s) and the drive wheels follow
 at once or at wheel_accel; the body moves by the least-squares twist of the ACTUAL steering and
 wheel speeds (rigid_forward), so a mis-steered rover moves wrongly. None of this uses the
-project's kinematics package, the code under test. Both inputs stop by
-themselves after command_timeout_s (0.5 s) without news; the e-stop topic halts the servos.
+project's kinematics package, the code under test, not even its geometry (body.Body has the
+spec's numbers). Both inputs stop by themselves after command_timeout_s (0.5 s) without news;
+the e-stop topic halts the servos.
 
 Internally everything is in the project's order FL, FR, RL, RR. Times are time.monotonic() [s].
 """
@@ -31,11 +32,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kinematics import RoverGeometry
-from rover_link import emulator_schema as schema
+from devtools.rover_emulator import schema
+from devtools.rover_emulator.body import Body
 
 if TYPE_CHECKING:  # the emulator module imports this one
-    from rover_link.emulator import EmulatorConfig, RosbridgeEmulator, _Bridge
+    from devtools.rover_emulator.emulator import EmulatorConfig, RosbridgeEmulator, _Bridge
 
 #: The authors' mode names (ROVER_MODEL.md §5, in brackets) -> the project's names for them,
 #: written out here by hand (a test checks them against kinematics.DRIVE_MODES' ros_name).
@@ -68,11 +69,10 @@ STILL_WHEEL_SPEED = 1e-9
 
 
 # The fake rover's own rigid-body kinematics, written here from ROVER_MODEL.md sections 3 and 7
-# and kept apart from the project's kinematics package (the code the emulator tests): only the
-# geometry's numbers (wheel centres, radius, steering ranges) are shared.
+# and kept apart from the project's kinematics package (the code the emulator tests).
 
 
-def node_inverse(twist: np.ndarray, geometry: RoverGeometry, seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def node_inverse(twist: np.ndarray, geometry: Body, seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A body twist [vx, vy, wz] -> (steer (4,) [rad], wheel speed (4,) [rad/s]) as a plain
     rigid-body node does it: each wheel points along its contact velocity, the representative
     mod pi inside its range (reversed speed when shifted by pi), the nearest range end when none
@@ -92,7 +92,7 @@ def node_inverse(twist: np.ndarray, geometry: RoverGeometry, seed: np.ndarray) -
     return steer, speed
 
 
-def rigid_forward(steer: np.ndarray, speed: np.ndarray, geometry: RoverGeometry) -> np.ndarray:
+def rigid_forward(steer: np.ndarray, speed: np.ndarray, geometry: Body) -> np.ndarray:
     """Measured steering (4,) [rad] and wheel speeds (4,) [rad/s] -> the least-squares body
     twist [vx, vy, wz] of the eight rolling equations (v_i = (vx - wz y_i, vy + wz x_i))."""
     rows, rhs = [], []
@@ -246,7 +246,7 @@ class OnboardKinematics:
     in_place_rotation, where the steering goes to (stays at) the in-place angles.
     """
 
-    def __init__(self, geometry: RoverGeometry, mode: str) -> None:
+    def __init__(self, geometry: Body, mode: str) -> None:
         self.geometry = geometry
         self.mode = mode
         self.steer_goal = np.zeros(4)
@@ -312,7 +312,7 @@ class FakeRover:
         self.cfg: EmulatorConfig = emulator.config
         cfg = self.cfg
         self.bridge = bridge
-        self.geometry = RoverGeometry.archimede(wheel_set=cfg.wheel_set)
+        self.geometry = Body.archimede(wheel_set=cfg.wheel_set)
         self.servos = Servos(cfg.steer_rate, cfg.wheel_accel, cfg.command_timeout_s, self.geometry.steer_limits)
         self.node = OnboardKinematics(self.geometry, cfg.initial_mode) if cfg.onboard_kinematics else None
         self.pose = np.zeros(3)  # true x, y, yaw

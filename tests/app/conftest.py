@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import httpx
 import pytest
@@ -28,6 +29,8 @@ DEADLINE = 20.0
 #: compete with the 100 Hz control loop for the two cores.
 POLL_INTERVAL = 0.02
 START_DEADLINE = 60.0
+#: The checkout's root: devtools/ lives there.
+CHECKOUT = Path(__file__).resolve().parents[2]
 
 
 @dataclasses.dataclass
@@ -219,13 +222,15 @@ def restore(server: ServerProcess, token: str | None = None) -> None:
 
 @contextlib.contextmanager
 def emulator_process(*args: str):
-    """`python -m rover_link.emulator --port 0 ARGS` for the block; yields the JSON line it
-    announces itself with (url, ports), and stops it after."""
+    """`python -m devtools.rover_emulator --port 0 ARGS` for the block; yields the JSON line it
+    announces itself with (url, ports), and stops it after. Runs in the checkout's root, where
+    `-m` finds devtools/ (a development package, not installed with the product)."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rover_link.emulator", "--port", "0", *args],
+        [sys.executable, "-m", "devtools.rover_emulator", "--port", "0", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
+        cwd=CHECKOUT,
     )
     try:
         yield json.loads(proc.stdout.readline())

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from backend.interface import LinkState, WheelCommand
+from devtools.rover_emulator import EmulatorConfig, Received, RosbridgeEmulator
 from rover_link import RoverLinkBackend, RoverLinkConfig
-from rover_link.emulator import EmulatorConfig, Received, RosbridgeEmulator
 
 T = TypeVar("T")
 #: Poll period while waiting for a condition [s].

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from backend.interface import LinkState, SteeringCommand, WheelCommand
+from devtools.rover_emulator.emulator import EmulatorConfig, RosbridgeEmulator
+from devtools.rover_emulator.emulator import _Bridge as Bridge
+from devtools.rover_emulator.rover import FakeRover, OnboardKinematics, Servos
 from kinematics import RoverGeometry, solve
 from rover_link import ArmRefused
-from rover_link.emulator import EmulatorConfig, RosbridgeEmulator
-from rover_link.emulator import _Bridge as Bridge
-from rover_link.emulator_rover import FakeRover, OnboardKinematics, Servos
 
 GEOMETRY = RoverGeometry.archimede()
 #: The app's steering tolerance: a re-steer is done when every wheel is this close [rad].

@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 import roslibpy
 
+from devtools.rover_emulator import AUTHORS_MODES, RosbridgeEmulator, body
+from devtools.rover_emulator.rover import node_inverse, rigid_forward
 from kinematics import DRIVE_MODES, MODE_BY_ROS_NAME, RoverGeometry
-from rover_link.emulator import AUTHORS_MODES, RosbridgeEmulator
+from kinematics.geometry import ARCHIMEDE_SERVO_SPEED
 from rover_link.rosbridge import RosbridgeConnection, ServiceCallError
 
 AUTHORS_JOINTS = {f"Archimede_{w}_{j}_joint" for w in ("fl", "fr", "bl", "br") for j in ("steer", "drive")}
@@ -191,6 +193,19 @@ def test_every_project_mode_is_accepted_by_its_ros_name(emulator, connect):
     assert set(AUTHORS_MODES) == {m.ros_name for m in DRIVE_MODES.values()}
 
 
+@pytest.mark.parametrize("wheel_set", ["low_grousers", "high_grousers"])
+def test_the_fake_rovers_hand_written_body_matches_the_projects_geometry(wheel_set):
+    """The emulator writes the rover's dimensions down itself (so the code under test cannot
+    lend it a mistake); both copies of ROVER_MODEL.md section 1 must still agree."""
+    ours, theirs = body.Body.archimede(wheel_set), RoverGeometry.archimede(wheel_set)
+    np.testing.assert_array_equal(ours.wheel_positions, theirs.wheel_positions)
+    np.testing.assert_array_equal(ours.steer_limits, theirs.steer_limits)
+    assert ours.wheel_radius == theirs.wheel_radius
+    assert body.SERVO_SPEED == ARCHIMEDE_SERVO_SPEED == theirs.max_steer_rate
+    with pytest.raises(ValueError, match="wheel_set must be one of"):
+        body.Body.archimede("no_grousers")
+
+
 def test_each_rover_mode_name_maps_back_to_the_same_project_mode():
     """The emulator's hand-written table of the authors' names and the project's modes agree in
     both directions, and with MODE_BY_ROS_NAME."""
@@ -298,9 +313,7 @@ def test_project_client_surfaces_status_messages(emulator, kit):
 def test_the_fake_rovers_own_kinematics_meet_the_closed_forms():
     """ROVER_MODEL.md section 3, by hand: in-place angles -+58.40 deg with |w| = |wz| 0.42268 / r;
     a symmetric left turn about (0, 1.5); and forward kinematics returning the twist."""
-    from rover_link.emulator_rover import node_inverse, rigid_forward
-
-    g = RoverGeometry.archimede()
+    g = body.Body.archimede()
     steer, speed = node_inverse(np.array([0.0, 0.0, 0.5]), g, np.zeros(4))
     np.testing.assert_allclose(np.degrees(steer), [-58.40, 58.40, 58.40, -58.40], atol=0.01)
     np.testing.assert_allclose(np.abs(speed), 0.5 * 0.42268 / g.wheel_radius, rtol=1e-4)

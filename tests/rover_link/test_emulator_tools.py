@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from backend.interface import LinkState
+from devtools.rover_emulator.link import _FrameClock
 from rover_link import RoverLinkBackend, RoverLinkConfig
-from rover_link.emulator_link import _FrameClock
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -60,7 +60,7 @@ def control(port: int, request: dict) -> dict:
 def test_cli_emulator_serves_a_backend_and_takes_faults_over_the_control_port(kit):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rover_link.emulator", "--port", "0", "--control-port", "0"],
+        [sys.executable, "-m", "devtools.rover_emulator", "--port", "0", "--control-port", "0"],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from backend.interface import LinkState
-from rover_link.emulator import CORRUPTIONS
+from devtools.rover_emulator import CORRUPTIONS
 from rover_link.messages import JointMap, MessageError
 from rover_link.config import JointsConfig
 
