@@ -1,7 +1,7 @@
 """The server-side control loop: operator command -> drive mode -> kinematics.PhaseController ->
 backend, and telemetry -> least-squares odometry -> RoverState, at a fixed rate on one thread.
 
-ControlLoop (loop.py) is the façade and implements app.state.ControlPort; each of its jobs is a
+ControlLoop (loop.py) is the façade and implements app.port.ControlPort; each of its jobs is a
 module:
 - inputs: what the operator asks for (mode, policy, speed limits, drive request, reset) and the
   checks of those inputs;

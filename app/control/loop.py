@@ -34,7 +34,7 @@ import numpy as np
 
 from app.lease import Lease
 from app.settings import Settings
-from app.state import Phase, RoverState
+from backend.state import Phase, RoverState
 from backend.interface import Backend, BackendStatus, SteeringCommand, WheelCommand
 from kinematics import POLICIES, ControllerConfig, ControlOutput, PhaseController, RoverGeometry, get_mode
 
@@ -67,7 +67,7 @@ def controller_config(settings: Settings) -> ControllerConfig:
 
 
 class ControlLoop:
-    """Implements app.state.ControlPort, and holds the control lease; diagnostics() reports the tick timing.
+    """Implements app.port.ControlPort, and holds the control lease; diagnostics() reports the tick timing.
 
     backend: any backend.interface.Backend (started and closed by the caller).
     clock: the time source [s]; time.monotonic, the same clock backends stamp telemetry with.

@@ -3,7 +3,7 @@ RoverState built from that copy on demand (at most once per tick, the same objec
 and every tick hook), the tick hooks (e.g. the session recorder) and the listeners told of a new
 drive request.
 
-Units as in app.state.RoverState: twists [vx m/s, vy m/s, wz rad/s], steer [rad], wheel speeds
+Units as in backend.state.RoverState: twists [vx m/s, vy m/s, wz rad/s], steer [rad], wheel speeds
 [rad/s], wheel angles [rad], positions [m]; time [s] since the loop started. Wheel order FL, FR,
 RL, RR.
 """
@@ -20,7 +20,7 @@ import numpy as np
 from backend.interface import WHEEL_NAMES, BackendStatus
 from kinematics import ControlOutput, RoverGeometry
 
-from app.state import Phase, RoverState, WheelState
+from backend.state import Phase, RoverState, WheelState
 from .estimator import Estimator
 
 log = logging.getLogger(__name__)
