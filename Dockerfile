@@ -10,7 +10,9 @@ RUN apt-get update \
     && apt-get install -y --no-install-recommends build-essential \
     && rm -rf /var/lib/apt/lists/*
 
-WORKDIR /opt/archimede
+# The packages and what the build reads, no tests; installed as a wheel (the page is its
+# package data), then the sources are dropped: the app runs from site-packages.
+WORKDIR /tmp/archimede-src
 COPY pyproject.toml README.md ./
 COPY kinematics ./kinematics
 COPY backend ./backend
@@ -20,8 +22,10 @@ COPY app ./app
 COPY analysis ./analysis
 COPY bench ./bench
 COPY frontend_assets ./frontend_assets
-# Editable, so the app finds frontend_assets/ beside its package.
-RUN pip install --no-cache-dir -e .
+RUN pip install --no-cache-dir . && rm -rf /tmp/archimede-src
+
+# The server's working directory (recordings and reports are written below it).
+WORKDIR /opt/archimede
 
 EXPOSE 8000
 CMD ["archimede", "serve", "--backend", "sim", "--host", "0.0.0.0", "--port", "8000"]

@@ -1,6 +1,6 @@
 """The FastAPI application and the uvicorn runner behind `archimede serve`.
 
-One public port: the teleop page at / (frontend_assets/), the API under /api, the OpenAPI docs
+One public port: the teleop page at / (the frontend_assets package data, app.page), the API under /api, the OpenAPI docs
 at /docs (Swagger UI served from the swagger-ui-py package, so it works offline), and the viser
 client at /viser/ relayed to a private loopback viser server. The Host and Origin guard
 (app.guard) sits in front of all of it.
@@ -31,6 +31,7 @@ from . import relay
 from .api import openapi
 from .api.routes import ROUTERS, analysis, estop, recordings, replay, teleop
 from .guard import HostOriginGuard
+from .page import PageFiles, frontend_dir
 from .hub import StateHub
 from .runtime import BackendFactory, Runtime
 from .serialize import plain
@@ -38,8 +39,6 @@ from .settings import Settings
 
 log = logging.getLogger(__name__)
 
-#: The teleop page's files (plain HTML/JS/CSS, no build step), next to the packages.
-FRONTEND_DIR = Path(__file__).resolve().parent.parent / "frontend_assets"
 #: Largest HTTP request body accepted [bytes]; every API body is far smaller.
 MAX_BODY = 64 * 1024
 #: uvicorn's grace for open connections at shutdown [s]; Ctrl-C must finish within a second.
@@ -223,9 +222,12 @@ def create_app(settings: Settings, backend_factory: BackendFactory | None = None
     for router in routers:
         app.include_router(router)
     _add_docs(app)
-    if FRONTEND_DIR.is_dir():
+    page = frontend_dir()
+    if page is None:
+        log.warning("the frontend_assets package is not installed: the teleop page at / is unavailable")
+    else:
         # Mounted last so every API route wins over a file of the same name.
-        app.mount("/", HttpOnly(StaticFiles(directory=FRONTEND_DIR, html=True)), name="frontend")
+        app.mount("/", HttpOnly(PageFiles(directory=page, html=True)), name="frontend")
     # Every HTTP route, for the 405s: the routers' own (their paths are whole) and the app's.
     routes = [route for source in (*routers, app.router) for route in source.routes if isinstance(route, Route)]
     app.add_middleware(AllowedMethods, routes=routes)

@@ -71,7 +71,7 @@ def parked(state: dict) -> bool:
 # -- Host: DNS rebinding ------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("path", ["", "api/state", "viser/", "docs", "teleop.js"])
+@pytest.mark.parametrize("path", ["", "api/state", "viser/", "docs", "main.js"])
 def test_a_foreign_host_is_refused_on_every_get(srv, path):
     with srv.client(headers={"Host": f"evil.example:{port_of(srv)}"}) as http:
         response = http.get(path)

@@ -155,6 +155,11 @@ NO_VIEWER = "<!doctype html><title>viewer left out by the test</title>"
 _VIEWER_REQUEST = re.compile(r"^https?://[^/]+/viser/")
 
 
+def leave_out_viewer(page) -> None:
+    """The 3-D view's frame gets an empty page in this tab (see open_teleop)."""
+    page.route(_VIEWER_REQUEST, lambda route: route.fulfill(status=200, content_type="text/html", body=NO_VIEWER))
+
+
 def open_teleop(context, url: str, init_script: str | None = None, viewer: bool = False):
     """A new tab on the teleop page, once its socket says connected and a state has arrived.
 
@@ -163,7 +168,7 @@ def open_teleop(context, url: str, init_script: str | None = None, viewer: bool 
     controls do not need. The tests of the viewer open it."""
     page = context.new_page()
     if not viewer:
-        page.route(_VIEWER_REQUEST, lambda route: route.fulfill(status=200, content_type="text/html", body=NO_VIEWER))
+        leave_out_viewer(page)
     if init_script:
         page.add_init_script(init_script)
     page.goto(url)

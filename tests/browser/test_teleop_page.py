@@ -14,6 +14,9 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+from tests.app.page_files import page_files
+from tests.browser.conftest import leave_out_viewer
+
 pytestmark = pytest.mark.browser
 
 #: How far the truth must move to count as "the rover moved" [m] (well above sim settling noise).
@@ -367,3 +370,57 @@ def test_a_held_key_waits_for_another_tabs_control_then_takes_over(open_page, te
     finally:
         driver.keyboard.up("w")
     teleop_server.wait_state(_command_is_zero, "the command zero after W is released")
+
+
+def test_the_pages_modules_load_past_the_guard_as_javascript(browser_context, teleop_server):
+    # Module scripts are fetched in CORS mode; each must pass the Host and Origin guard and come
+    # as JavaScript (a browser refuses a module of any other type), revalidated on every load.
+    page = browser_context.new_page()
+    scripts = []
+    page.on("response", lambda r: scripts.append(r) if r.request.resource_type == "script" else None)
+    try:
+        leave_out_viewer(page)
+        page.goto(teleop_server.url)
+        page.wait_for_function("() => window.teleop && window.teleop.app.connected")
+        loaded = {r.url[len(teleop_server.url):]: r for r in scripts if r.url.startswith(teleop_server.url)}
+        assert set(loaded) == {name for name in page_files() if name.endswith(".js")}
+        for name, response in loaded.items():
+            assert response.status == 200, name
+            assert response.headers["content-type"].split(";")[0] == "text/javascript", name
+            assert response.headers["cache-control"] == "no-cache", name
+    finally:
+        page.close()
+
+
+def test_without_the_servers_facts_the_page_offers_no_driving_and_retries(browser_context, teleop_server):
+    page = browser_context.new_page()
+    try:
+        leave_out_viewer(page)
+        withheld = {"detail": "facts withheld by the test"}
+        page.route("**/api/info", lambda route: route.fulfill(status=503, json=withheld))
+        page.goto(teleop_server.url)
+        page.wait_for_function("() => window.teleop && window.teleop.app.connected && window.teleop.app.me !== null")
+        page.wait_for_function(
+            "() => document.querySelector('#log').textContent.includes('Could not read the drive modes')"
+        )
+        assert "facts withheld by the test" in page.locator("#log").text_content()
+        assert page.locator("#modes button").count() == 0
+        assert "GET /api/info failed" in page.locator("#mode-help").text_content()
+        assert "GET /api/info failed" in page.locator("#drive-state").text_content()
+        assert page.locator("#drive-state").get_attribute("data-tone") == "danger"
+        me = page.evaluate("window.teleop.app.me")
+        page.locator("#log").click()
+        page.keyboard.down("w")
+        try:
+            page.wait_for_function("() => document.querySelector('#drive-state').textContent.startsWith('Not sending')")
+            assert page.evaluate("window.teleop.app.driving") is False
+            state = teleop_server.state()
+            assert state["lease_holder"] != me and _command_is_zero(state)
+        finally:
+            page.keyboard.up("w")
+        page.unroute("**/api/info")  # the server answers again: the page's retry reads the facts
+        page.locator('#modes button[data-mode="in_place"]').wait_for()
+        page.wait_for_function("() => document.querySelector('#log').textContent.includes('driving is on')")
+        page.wait_for_function("() => document.querySelector('#drive-state').textContent.startsWith('Not driving')")
+    finally:
+        page.close()
