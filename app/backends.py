@@ -22,10 +22,10 @@ class BackendUnavailable(RuntimeError):
 
 
 def make_backend(settings: Settings, geometry: RoverGeometry) -> Backend:
-    if settings.backend == "sim":
+    if settings.rover.backend == "sim":
         return make_sim(settings)
     primary = make_rover_link(settings)
-    if settings.shadow_sim:
+    if settings.rover.shadow_sim:
         return ShadowedBackend(primary, make_sim(settings))
     return primary
 
@@ -35,19 +35,19 @@ def make_sim(settings: Settings) -> Backend:
     import sim
 
     return sim.make_backend(
-        settings.terrain,
-        soil=settings.soil,
-        wheel_set=settings.wheel_set,
-        slope_deg=settings.slope_deg,
-        heading_deg=settings.slope_heading_deg,
-        seed=settings.seed,
+        settings.sim.terrain,
+        soil=settings.sim.soil,
+        wheel_set=settings.rover.wheel_set,
+        slope_deg=settings.sim.slope_deg,
+        heading_deg=settings.sim.slope_heading_deg,
+        seed=settings.sim.seed,
         realtime=True,
     )
 
 
 def check_backend(settings: Settings) -> None:
     """Refuse early (BackendUnavailable or ValueError) what make_backend could not build."""
-    if settings.backend == "rover":
+    if settings.rover.backend == "rover":
         _rover_link_parts(settings)
 
 
@@ -62,8 +62,8 @@ def _rover_link_parts(settings: Settings):
         raise BackendUnavailable(
             "rover_link does not provide RoverLinkBackend yet, so --backend rover cannot start; use --backend sim"
         )
-    rover_config = None if settings.rover_config is None else str(settings.rover_config)
-    return backend_class, config_module.load_config(rover_config, url=settings.rover_url)
+    rover_config = None if settings.link.rover_config is None else str(settings.link.rover_config)
+    return backend_class, config_module.load_config(rover_config, url=settings.link.rover_url)
 
 
 def make_rover_link(settings: Settings) -> Backend:

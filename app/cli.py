@@ -2,7 +2,8 @@
 
     archimede serve [--backend sim|rover] [--host 127.0.0.1] [--port 8000] [--token T] [--config FILE]
                     [--allowed-host HOST[:PORT]]... [--allowed-origin SCHEME://HOST[:PORT]]...
-                    [--rover-url ws://...] [--rover-config FILE] [--shadow-sim] [--recordings DIR]
+                    [--rover-url ws://...] [--rover-config FILE] [--shadow-sim] [--recordings DIR] ...
+                    (the options are built from the app.settings fields marked with a Flag)
     archimede scenario ...      -> sim.cli.main(argv)
     archimede bench NAME ...    -> bench.NAME.main(argv) (kinematics, sim, latency; all runs the three;
                                    --json PATH merges results, machine and calibration into a file)
@@ -14,46 +15,93 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import logging
 import sys
+import types
+import typing
+from typing import Any, Literal
 
+import annotated_types
 from pydantic import ValidationError
+from pydantic.fields import FieldInfo
+
+from app.settings import ENV_PREFIX, GROUPS, Flag, Settings, flag_of
+from app.settings import fields as settings_fields
 
 BENCHES = ("kinematics", "sim", "latency", "all")
 #: Commands that hand the rest of the line to another package's main(argv).
 DELEGATED = {"scenario": "sim.cli", "campaign": "analysis.campaign", "report": "analysis.report"}
 #: Exit status for a refused configuration or an unknown command.
 USAGE_ERROR = 2
+#: The bounds pydantic keeps as field metadata, and how the help writes them.
+_BOUNDS = {annotated_types.Ge: ">=", annotated_types.Gt: ">", annotated_types.Le: "<=", annotated_types.Lt: "<"}
 
 
-def _serve_parser(subparsers) -> None:
+def _serve_parser(subparsers) -> argparse.ArgumentParser:
+    """The `serve` subcommand: one option per settings field marked with a Flag, in argument
+    groups named as the settings groups; `settings_names` lists the fields the options set."""
     serve = subparsers.add_parser("serve", help="run the teleop server (simulation by default)")
-    serve.add_argument("--backend", choices=("sim", "rover"), help="what to drive (default sim)")
-    serve.add_argument("--host", help="address to bind (default 127.0.0.1; off-loopback needs a token)")
-    serve.add_argument("--port", type=int, help="TCP port (default 8000; 0 picks a free one)")
-    serve.add_argument("--token", help="token that guards driving (or set ARCHIMEDE_TOKEN)")
-    serve.add_argument("--config", dest="config_file", help="TOML file with settings (flags and env override it)")
-    serve.add_argument(
-        "--allowed-host", dest="allowed_hosts", action="append", metavar="HOST[:PORT]",
-        help="another Host name this server answers to (repeatable; 127.0.0.1, localhost, [::1] and --host need none)",
-    )
-    serve.add_argument(
-        "--allowed-origin", dest="allowed_origins", action="append", metavar="SCHEME://HOST[:PORT]",
-        help="another web page origin that may open the WebSockets and change things (repeatable)",
-    )
-    serve.add_argument("--mode", help="drive mode at start")
-    serve.add_argument("--terrain", choices=("flat", "incline", "heightfield"), help="simulated terrain (default flat)")
-    serve.add_argument("--slope", dest="slope_deg", type=float, help="incline slope [deg], 0..30")
-    serve.add_argument("--soil", choices=("hard", "A", "B", "tephra", "eac1a"), help="simulated ground (default hard)")
-    serve.add_argument("--wheel-set", choices=("low_grousers", "high_grousers"), help="wheel set (default: the soil's)")
-    serve.add_argument("--seed", type=int, help="seed of the heightfield and the soil variation")
-    serve.add_argument("--rover-url", help="rosbridge URL of the real rover (backend rover)")
-    serve.add_argument("--rover-config", help="rover_link TOML/JSON configuration (backend rover)")
-    serve.add_argument(
-        "--shadow-sim", action="store_true", default=None, help="run the simulation alongside the real rover"
-    )
-    serve.add_argument("--recordings", dest="recordings_dir", help="directory of the session recordings (default recordings)")
+    sections: dict[str, Any] = {}
+    names = []
+    for group, name, field in settings_fields():
+        flag = flag_of(field)
+        if flag is None:
+            continue
+        if group is not None and group not in sections:
+            sections[group] = serve.add_argument_group(group, inspect.cleandoc(GROUPS[group].__doc__ or ""))
+        (serve if group is None else sections[group]).add_argument(flag.name, **_option(name, field, flag))
+        names.append(name)
     serve.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"))
+    serve.set_defaults(settings_names=tuple(names))
+    return serve
+
+
+def _option(name: str, field: FieldInfo, flag: Flag) -> dict[str, Any]:
+    """add_argument keywords for a settings field. The default stays None (not given), so the
+    environment and the config file can set what the command line leaves out."""
+    kind = _without_none(field.annotation)
+    option: dict[str, Any] = {"dest": name, "help": _help(name, field, kind)}
+    if kind is bool:
+        option.update(action="store_true", default=None)
+    elif typing.get_origin(kind) is list:
+        option["action"] = "append"
+    elif typing.get_origin(kind) is Literal:
+        option["choices"] = typing.get_args(kind)
+    elif kind in (int, float):
+        option["type"] = kind
+    if flag.metavar is not None:
+        option["metavar"] = flag.metavar
+    return option
+
+
+def _without_none(annotation: Any) -> Any:
+    """X for `X | None`; any other annotation as it is."""
+    args = [arg for arg in typing.get_args(annotation) if arg is not type(None)]
+    optional = typing.get_origin(annotation) in (types.UnionType, typing.Union) and len(args) == 1
+    return args[0] if optional else annotation
+
+
+def _help(name: str, field: FieldInfo, kind: Any) -> str:
+    """The field's description, then its limits, default and variable (argparse %-formats it)."""
+    notes = []
+    bounds = {
+        symbol: getattr(item, bound.__name__.lower())
+        for item in field.metadata
+        for bound, symbol in _BOUNDS.items()
+        if isinstance(item, bound)
+    }
+    if bounds.keys() == {">=", "<="}:
+        notes.append(f"{bounds['>=']:g}..{bounds['<=']:g}")
+    else:
+        notes.extend(f"{symbol} {value:g}" for symbol, value in bounds.items())
+    if typing.get_origin(kind) is list:
+        notes.append(f"repeatable; or set {ENV_PREFIX}{name.upper()}, comma-separated")
+    else:
+        if field.default is not None and kind is not bool and not field.default_factory:
+            notes.append(f"default {field.default}")
+        notes.append(f"or set {ENV_PREFIX}{name.upper()}")
+    return f"{field.description} ({'; '.join(notes)})".replace("%", "%%")
 
 
 def _settings_error(error: ValidationError) -> str:
@@ -68,32 +116,9 @@ def _settings_error(error: ValidationError) -> str:
 def serve(args: argparse.Namespace) -> int:
     from app.backends import BackendUnavailable, check_backend
     from app.server import serve as run_server
-    from app.settings import Settings
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    overrides = {
-        name: value
-        for name, value in (
-            ("backend", args.backend),
-            ("host", args.host),
-            ("port", args.port),
-            ("token", args.token),
-            ("config_file", args.config_file),
-            ("allowed_hosts", args.allowed_hosts),
-            ("allowed_origins", args.allowed_origins),
-            ("mode", args.mode),
-            ("terrain", args.terrain),
-            ("slope_deg", args.slope_deg),
-            ("soil", args.soil),
-            ("wheel_set", args.wheel_set),
-            ("seed", args.seed),
-            ("rover_url", args.rover_url),
-            ("rover_config", args.rover_config),
-            ("shadow_sim", args.shadow_sim),
-            ("recordings_dir", args.recordings_dir),
-        )
-        if value is not None
-    }
+    overrides = {name: getattr(args, name) for name in args.settings_names if getattr(args, name) is not None}
     try:
         settings = Settings(**overrides)
         check_backend(settings)

@@ -31,7 +31,7 @@ recorder; they must not block.
 Commands: WheelCommand.mode is the mode the goals were solved in (PhaseController.goal_mode), not
 the one asked for: the old mode while decelerating before a switch. A backend whose rover steers
 itself from the twist (BackendStatus.steering is BODY_TWIST) gets re-steers at creep speed
-(settings.creep_speed) instead of zeros; the loop reads that from the status every tick.
+(settings.control.creep_speed) instead of zeros; the loop reads that from the status every tick.
 """
 
 from __future__ import annotations
@@ -181,8 +181,8 @@ class ControlLoop:
         self._geometry = geometry
         self._settings = settings
         self._clock = clock
-        self._period = 1.0 / settings.control_rate_hz
-        self._lease = Lease(settings.lease_timeout_s)
+        self._period = 1.0 / settings.control.control_rate_hz
+        self._lease = Lease(settings.control.lease_timeout_s)
         self._lock = threading.Lock()
         # Taken by every backend call that can start or stop motion (the tick's send, estop,
         # release, arm), outside _lock: estop() returning means no send is under way that
@@ -199,11 +199,11 @@ class ControlLoop:
         self._t0 = clock()
 
         # Operator requests (written by the port methods, read by the loop, under _lock).
-        self._mode = settings.mode
-        self._policy = settings.policy
+        self._mode = settings.control.mode
+        self._policy = settings.control.policy
         self._mode_generation = 0
-        self._max_linear = settings.max_linear_speed
-        self._max_yaw = settings.max_yaw_rate
+        self._max_linear = settings.control.max_linear_speed
+        self._max_yaw = settings.control.max_yaw_rate
         self._request = np.zeros(3)
         self._request_until = -math.inf
         self._request_seq = 0
@@ -219,16 +219,16 @@ class ControlLoop:
         self._still = np.zeros(3)  # the target while the rover must not move
         self._controller = PhaseController(
             geometry,
-            settings.mode,
+            settings.control.mode,
             ControllerConfig(
-                linear_accel=settings.linear_accel,
-                yaw_accel=settings.yaw_accel,
-                steer_tolerance=settings.steer_tolerance,
-                confirm_time=settings.confirm_s,
-                stopped_wheel_rate=settings.stopped_wheel_rate,
-                creep_speed=settings.creep_speed,
+                linear_accel=settings.control.linear_accel,
+                yaw_accel=settings.control.yaw_accel,
+                steer_tolerance=settings.control.steer_tolerance,
+                confirm_time=settings.control.confirm_s,
+                stopped_wheel_rate=settings.control.stopped_wheel_rate,
+                creep_speed=settings.control.creep_speed,
             ),
-            policy=settings.policy,
+            policy=settings.control.policy,
         )
         self._out: ControlOutput = self._controller.output()  # this tick's goals
         self._steer = np.zeros(4)
@@ -250,8 +250,8 @@ class ControlLoop:
         self._telemetry_age: float | None = None
         self._odometry = Odometry(geometry)
         self._distance = 0.0
-        self._truth_traces = TraceBuffer(settings.trace_capacity)
-        self._odometry_traces = TraceBuffer(settings.trace_capacity)
+        self._truth_traces = TraceBuffer(settings.traces.trace_capacity)
+        self._odometry_traces = TraceBuffer(settings.traces.trace_capacity)
         self._next_trace_t = 0.0
         self._trace_epoch = 0
 
@@ -432,7 +432,7 @@ class ControlLoop:
         client holds it, EStopLatched while the e-stop is latched, ValueError on bad numbers."""
         request = _finite_twist(twist)
         if duration is None:
-            duration = self._settings.watchdog_s
+            duration = self._settings.control.watchdog_s
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0.0 < duration <= MAX_DRIVE_DURATION):
             raise ValueError(f"duration must be in (0, {MAX_DRIVE_DURATION}] s, got {duration!r}")
         now = self._clock()
@@ -580,7 +580,7 @@ class ControlLoop:
             p50, p99 = np.percentile(values, [50, 99])
             return {"p50": float(p50), "p99": float(p99), "max": float(values.max())}
         return {
-            "rate_hz": self._settings.control_rate_hz,
+            "rate_hz": self._settings.control.control_rate_hz,
             "window_ticks": int(count),
             "period_s": self._period,
             "ticks": ticks,
@@ -871,7 +871,7 @@ class ControlLoop:
             self._truth_traces.append(t, self._truth[0], self._truth[1])
             kept = True
         if kept:
-            self._next_trace_t = now + 1.0 / self._settings.trace_rate_hz
+            self._next_trace_t = now + 1.0 / self._settings.traces.trace_rate_hz
 
     @staticmethod
     def _moved(buffer: TraceBuffer, x: float, y: float) -> bool:
@@ -884,8 +884,8 @@ class ControlLoop:
         if telemetry is None:
             return f"no telemetry from backend {status.name} yet"
         age = now - telemetry.received
-        if age > self._settings.telemetry_timeout_s:
-            return f"telemetry stale: {age:.2f} s old > {self._settings.telemetry_timeout_s:.2f} s"
+        if age > self._settings.control.telemetry_timeout_s:
+            return f"telemetry stale: {age:.2f} s old > {self._settings.control.telemetry_timeout_s:.2f} s"
         if not _finite_joints(telemetry):
             return "telemetry has non-finite joint values"
         return None

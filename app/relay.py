@@ -73,7 +73,7 @@ async def viser_page(request: Request) -> Response:
         code, message = problem
         return PlainTextResponse(f"{message} (open /viser/?token=<token>)", status_code=code)
     response = FileResponse(CLIENT_PAGE, media_type="text/html", headers={"Cache-Control": "no-cache"})
-    if provided is not None and request.app.state.settings.token_value is not None:
+    if provided is not None and request.app.state.settings.server.token_value is not None:
         response.set_cookie(TOKEN_COOKIE, provided, httponly=True, samesite="strict", path="/viser")
     return response
 

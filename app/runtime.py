@@ -105,7 +105,7 @@ class Runtime:
 
     def __init__(self, settings: Settings, backend_factory: BackendFactory | None = None) -> None:
         self.settings = settings
-        self.geometry = RoverGeometry.archimede(settings.wheel_set)
+        self.geometry = RoverGeometry.archimede(settings.rover.wheel_set)
         if backend_factory is None:
             from .backends import make_backend
 
@@ -120,7 +120,7 @@ class Runtime:
         self.gui: RoverGui | None = None
         self._scene_stop = threading.Event()
         self._scene_thread: threading.Thread | None = None
-        self.recorder = SessionRecorder(settings.recordings_dir, geometry=self.geometry)
+        self.recorder = SessionRecorder(settings.recording.recordings_dir, geometry=self.geometry)
         self.analysis = AnalysisWorker()  # no process until the first analysis
         self.port: PortSwitch | None = None
         self._replay_lock = threading.Lock()
@@ -151,10 +151,10 @@ class Runtime:
                 self.viser,
                 self.port,
                 self.geometry,
-                max_linear_speed=self.settings.max_linear_speed,
-                max_yaw_rate=self.settings.max_yaw_rate,
+                max_linear_speed=self.settings.control.max_linear_speed,
+                max_yaw_rate=self.settings.control.max_yaw_rate,
             )
-            self.scene = RoverScene(self.viser, self.geometry, urdf_path(self.settings.wheel_set), self.port)
+            self.scene = RoverScene(self.viser, self.geometry, urdf_path(self.settings.rover.wheel_set), self.port)
             self._scene_thread = threading.Thread(target=self._scene_loop, name="viser-scene", daemon=True)
             self._scene_thread.start()
         except BaseException:
@@ -197,9 +197,9 @@ class Runtime:
         if soil is None and isinstance(details.get("shadow"), dict):
             soil = details["shadow"].get("soil")
         meta = {
-            "session": "shadow" if settings.shadow_sim else settings.backend,
-            "backend": settings.backend,
-            "wheel_set": settings.wheel_set,
+            "session": "shadow" if settings.rover.shadow_sim else settings.rover.backend,
+            "backend": settings.rover.backend,
+            "wheel_set": settings.rover.wheel_set,
             "soil": soil if isinstance(soil, (str, type(None))) else str(soil),
         }
         if note:
@@ -264,7 +264,7 @@ class Runtime:
         return state
 
     def _scene_loop(self) -> None:
-        period = 1.0 / self.settings.scene_rate_hz
+        period = 1.0 / self.settings.control.scene_rate_hz
         failures = 0
         while not self._scene_stop.wait(period):
             try:

@@ -172,17 +172,19 @@ class HttpOnly:
 def create_app(settings: Settings, backend_factory: BackendFactory | None = None, *, port: int | None = None) -> FastAPI:
     """The application. Its lifespan starts the runtime (backend, control loop, viser, scene) off
     the event loop, then the state hub; shutdown runs in reverse. `port` is the TCP port the
-    server bound (default settings.port; required when that is 0): the Host and Origin guard
+    server bound (default settings.server.port; required when that is 0): the Host and Origin guard
     compares it."""
-    bound_port = settings.port if port is None else port
+    bound_port = settings.server.port if port is None else port
     if bound_port == 0:
-        raise ValueError("create_app needs port=<the bound port> when settings.port is 0 (the Host check uses it)")
+        raise ValueError(
+            "create_app needs port=<the bound port> when settings.server.port is 0 (the Host check uses it)"
+        )
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         runtime = Runtime(settings, backend_factory)
         await asyncio.to_thread(runtime.start)
-        hub = StateHub(runtime.control, settings.state_rate_hz)
+        hub = StateHub(runtime.control, settings.control.state_rate_hz)
         app.state.runtime = runtime
         app.state.hub = hub
         hub.start()
@@ -236,9 +238,9 @@ def create_app(settings: Settings, backend_factory: BackendFactory | None = None
     app.add_middleware(
         HostOriginGuard,
         port=bound_port,
-        bound_host=settings.host,
-        allowed_hosts=settings.allowed_hosts,
-        allowed_origins=settings.allowed_origins,
+        bound_host=settings.server.host,
+        allowed_hosts=settings.server.allowed_hosts,
+        allowed_origins=settings.server.allowed_origins,
         any_origin=any_origin,
     )
     return app
@@ -288,17 +290,18 @@ class _Server(uvicorn.Server):
 
 def serve(settings: Settings, backend_factory: BackendFactory | None = None) -> int:
     """Run until SIGINT/SIGTERM; 0 on a clean stop, 1 when the port cannot be bound."""
-    family = socket.AF_INET6 if ":" in settings.host else socket.AF_INET
+    family = socket.AF_INET6 if ":" in settings.server.host else socket.AF_INET
     # proto named, not 0: asyncio sets TCP_NODELAY only on connections of an IPPROTO_TCP socket,
     # and without it every response on a kept-alive connection waits ~40 ms (Nagle against
     # the client's delayed ACK).
     sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
-        sock.bind((settings.host, settings.port))
+        sock.bind((settings.server.host, settings.server.port))
     except OSError as error:
         sock.close()
-        print(f"archimede serve: cannot bind {settings.host}:{settings.port}: {error.strerror}", file=sys.stderr)
+        where = f"{settings.server.host}:{settings.server.port}"
+        print(f"archimede serve: cannot bind {where}: {error.strerror}", file=sys.stderr)
         return 1
     port = sock.getsockname()[1]
     config = uvicorn.Config(
@@ -308,7 +311,7 @@ def serve(settings: Settings, backend_factory: BackendFactory | None = None) -> 
         timeout_graceful_shutdown=GRACEFUL_SHUTDOWN,
         lifespan="on",
     )
-    server = _Server(config, settings.public_url(port))
+    server = _Server(config, settings.server.public_url(port))
     try:
         server.run(sockets=[sock])
     except KeyboardInterrupt:

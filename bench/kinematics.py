@@ -18,7 +18,7 @@ import timeit
 import numpy as np
 
 from bench import machine
-from kinematics import Odometry, solve
+from kinematics import POLICIES, Odometry, solve
 
 SIGMA = (0.3, 0.3, 0.5)
 BATCHES = (10**3, 10**5)
@@ -105,7 +105,7 @@ def figures(result: dict) -> list[dict]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="archimede bench kinematics", description=__doc__)
     parser.add_argument("--mode", default="general_ackermann")
-    parser.add_argument("--policy", default="paper", choices=["paper", "twist"])
+    parser.add_argument("--policy", default="paper", choices=POLICIES)
     parser.add_argument("--compare-mode", default="outer_ackermann", help="second mode for the batched figures ('' skips)")
     machine.add_json_option(parser)
     args = parser.parse_args(argv)

@@ -8,10 +8,10 @@ rolls along delta_i. Pure numpy (and shapely for the polygons); no I/O, no threa
 """
 
 from .geometry import RoverGeometry, archimede_steer_limits
-from .modes import DRIVE_MODES, MODE_BY_ROS_NAME, DriveMode, Region, get_mode
+from .modes import DRIVE_MODES, MODE_BY_ROS_NAME, DriveMode, Region, check_mode, get_mode
 from .odometry import Odometry, OdometryStep, forward, integrate_se2
 from .phases import ControlOutput, ControllerConfig, PhaseController
-from .projection import POLICIES
+from .projection import POLICIES, check_policy
 from .regions import RegionPolygon, Regions, regions
 from .sets import translation_intervals
 from .solve import Solution, admissible, default_geometry, icr_of, solve
@@ -36,6 +36,8 @@ __all__ = [
     "TransitionPlan",
     "admissible",
     "archimede_steer_limits",
+    "check_mode",
+    "check_policy",
     "default_geometry",
     "forward",
     "get_mode",

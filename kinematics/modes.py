@@ -150,11 +150,16 @@ DRIVE_MODES: types.MappingProxyType[str, DriveMode] = types.MappingProxyType({m.
 MODE_BY_ROS_NAME: types.MappingProxyType[str, str] = types.MappingProxyType({m.ros_name: m.name for m in _MODES})
 
 
+def check_mode(name: object) -> str:
+    """`name` itself when it is a DRIVE_MODES name; ValueError naming it and the valid ones
+    otherwise. The one check of a mode name, for every caller that takes one."""
+    if not isinstance(name, str) or name not in DRIVE_MODES:
+        raise ValueError(f"unknown drive mode {name!r}; expected one of {', '.join(DRIVE_MODES)}")
+    return name
+
+
 def get_mode(mode: str | DriveMode) -> DriveMode:
-    """The DriveMode for a name; ValueError naming the valid ones otherwise."""
+    """The DriveMode for a name; ValueError naming the valid ones otherwise (check_mode)."""
     if isinstance(mode, DriveMode):
         return mode
-    try:
-        return DRIVE_MODES[mode]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown drive mode {mode!r}; expected one of {', '.join(DRIVE_MODES)}") from None
+    return DRIVE_MODES[check_mode(mode)]

@@ -54,7 +54,7 @@ import math
 import numpy as np
 
 from .geometry import RoverGeometry
-from .projection import POLICIES
+from .projection import check_policy
 from .solve import Solution, solve
 from .transition import plan_transition
 
@@ -146,8 +146,8 @@ class PhaseController:
     ) -> None:
         self.geometry = geometry
         self.config = config if config is not None else ControllerConfig()
-        _check_policy(policy)
-        solve(mode, np.zeros(3), geometry, policy=policy)  # validates the mode now
+        check_policy(policy)
+        solve(mode, np.zeros(3), geometry, policy=policy)  # validates the mode (check_mode) now
         self._mode = mode
         self._goal_mode = mode
         self._policy = policy
@@ -209,7 +209,7 @@ class PhaseController:
     def set_policy(self, policy: str) -> None:
         """Switch projection policy ("paper" | "twist"). Takes effect at the next tick; the
         transition planner decides whether the changed solution can be driven through."""
-        _check_policy(policy)
+        check_policy(policy)
         self._policy = policy
 
     def reset(self, steer=None) -> None:
@@ -417,8 +417,3 @@ class PhaseController:
         keep = max(1.0 - step, 0.0)
         self._speed_goal *= keep
         self._twist_out *= keep
-
-
-def _check_policy(policy: str) -> None:
-    if policy not in POLICIES:
-        raise ValueError(f"unknown projection policy {policy!r}; expected one of {', '.join(POLICIES)}")

@@ -29,6 +29,14 @@ MIRROR_BIAS = 1e-9
 _CHUNK = 8192
 
 
+def check_policy(name: object) -> str:
+    """`name` itself when it is one of POLICIES; ValueError naming it and the valid ones
+    otherwise. The one check of a policy name, for every caller that takes one."""
+    if not isinstance(name, str) or name not in POLICIES:
+        raise ValueError(f"unknown projection policy {name!r}; expected one of {', '.join(POLICIES)}")
+    return name
+
+
 #: Candidates this close to the nearest (relative to 1 + |P|^2) are ties: a pure yaw request is
 #: equally far from the left and the right wedge, an ICR on the y axis from mirror-image points
 #: of the central region. Ties go to forward motion (wz * Y' > 0), then to the ICR ahead (X' > 0),

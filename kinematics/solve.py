@@ -9,7 +9,7 @@ import numpy as np
 from .geometry import RoverGeometry, default_geometry
 from .inverse import ZERO_LINEAR_SPEED, ZERO_YAW_RATE, desaturate, steer_for_velocity, wheel_velocities
 from .modes import Region, get_mode
-from .projection import POLICIES, project_paper, project_twist
+from .projection import check_policy, project_paper, project_twist
 from .sets import ModeSet, heading_admissible, mode_set
 from .single import solve_one
 
@@ -142,8 +142,7 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     Raises ValueError for an unknown mode or policy, a wrong shape, NaN or inf.
     """
     drive_mode = get_mode(mode)
-    if policy not in POLICIES:
-        raise ValueError(f"unknown projection policy {policy!r}; expected one of {', '.join(POLICIES)}")
+    check_policy(policy)
     geometry = geometry if geometry is not None else default_geometry()
     command = _as_twists(twist)
     steer_now = _as_steer(current_steer, command.shape[0])

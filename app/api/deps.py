@@ -63,7 +63,7 @@ def client_source(
 
 def token_problem(settings: Settings, provided: str | None) -> tuple[int, str] | None:
     """None when `provided` may drive; else (HTTP status, message)."""
-    expected = settings.token_value
+    expected = settings.server.token_value
     if expected is None:
         return None
     if not provided:

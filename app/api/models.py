@@ -14,7 +14,7 @@ from app.control import MAX_DRIVE_DURATION
 from app.recording import NAME_PATTERN as _RECORDING_FILE_NAME
 from app.replay import MAX_SPEED as MAX_REPLAY_SPEED
 from app.replay import MIN_SPEED as MIN_REPLAY_SPEED
-from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, Settings
+from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, BackendName
 from app.state import Phase
 from backend.interface import WHEEL_NAMES, LinkState
 from kinematics import DRIVE_MODES, POLICIES, Region
@@ -29,7 +29,6 @@ PhaseName = Literal[tuple(phase.value for phase in Phase)]  # type: ignore[valid
 LinkName = Literal[tuple(link.value for link in LinkState)]  # type: ignore[valid-type]
 WheelName = Literal[tuple(WHEEL_NAMES)]  # type: ignore[valid-type]
 RegionName = Literal[tuple(region.name.lower() for region in Region)]  # type: ignore[valid-type]
-BackendName = Settings.model_fields["backend"].annotation
 
 #: What app.recording.recording_path accepts as a recording name, as one pattern for the schema:
 #: its NAME_PATTERN (anchored at both ends: OpenAPI patterns are searched) and no "..", a rule it

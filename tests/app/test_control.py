@@ -262,7 +262,7 @@ def test_a_twist_steered_backend_re_steers_at_creep_speed(loop, backend):
     states = states[: states.index(driving) + 1]  # up to there: later the watchdog may stop it
     creeping = [s for s in states if s.phase in (Phase.RESTEER, Phase.CONFIRM)]
     assert creeping
-    creep_speed = Settings().creep_speed
+    creep_speed = Settings().control.creep_speed
     for state in creeping:
         vx, vy, wz = state.twist
         assert (-vy / wz, vx / wz) == pytest.approx((0.0, 1.0), abs=1e-9)  # the target's ICR
@@ -375,7 +375,7 @@ def test_settings_refuse_unsafe_configurations(monkeypatch, tmp_path):
         Settings(host="0.0.0.0")
     with pytest.raises(ValidationError, match="not loopback"):
         Settings(host="rover.local")
-    assert Settings(host="0.0.0.0", token="long-enough-token").token_value == "long-enough-token"
+    assert Settings(host="0.0.0.0", token="long-enough-token").server.token_value == "long-enough-token"
     with pytest.raises(ValidationError, match="at least 8"):
         Settings(token="short")
     with pytest.raises(ValidationError, match="watchdog_s"):
@@ -391,6 +391,6 @@ def test_settings_precedence_file_then_env_then_flags(monkeypatch, tmp_path):
     config.write_text('port = 9001\nmode = "in_place"\nwatchdog_s = 0.2\n')
     monkeypatch.setenv("ARCHIMEDE_PORT", "9002")
     settings = Settings(config_file=config, mode="lateral")
-    assert (settings.port, settings.mode, settings.watchdog_s) == (9002, "lateral", 0.2)
+    assert (settings.server.port, settings.control.mode, settings.control.watchdog_s) == (9002, "lateral", 0.2)
     with pytest.raises(ValueError, match="does not exist"):
         Settings(config_file=tmp_path / "missing.toml")

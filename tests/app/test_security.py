@@ -278,8 +278,8 @@ def test_extras_are_normalised_and_read_comma_separated_from_the_environment(mon
     monkeypatch.setenv("ARCHIMEDE_ALLOWED_HOSTS", "Rover.LAN, ::1,10.1.2.3:8443")
     monkeypatch.setenv("ARCHIMEDE_ALLOWED_ORIGINS", "https://Rover.example.org/,http://dashboard.lan:80")
     settings = Settings()
-    assert settings.allowed_hosts == ["rover.lan", "[::1]", "10.1.2.3:8443"]
-    assert settings.allowed_origins == ["https://rover.example.org", "http://dashboard.lan"]
+    assert settings.server.allowed_hosts == ["rover.lan", "[::1]", "10.1.2.3:8443"]
+    assert settings.server.allowed_origins == ["https://rover.example.org", "http://dashboard.lan"]
     assert normalize_host("[0:0::1]:80") == "[::1]:80" and normalize_origin("HTTPS://x.lan:443") == "https://x.lan"
 
 

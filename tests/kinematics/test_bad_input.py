@@ -5,7 +5,19 @@ import math
 import numpy as np
 import pytest
 
-from kinematics import Odometry, RoverGeometry, admissible, forward, plan_transition, regions, solve
+from kinematics import (
+    DRIVE_MODES,
+    POLICIES,
+    Odometry,
+    RoverGeometry,
+    admissible,
+    check_mode,
+    check_policy,
+    forward,
+    plan_transition,
+    regions,
+    solve,
+)
 
 
 @pytest.mark.parametrize(
@@ -93,3 +105,18 @@ def test_another_rover_geometry_is_supported():
     sol = solve("general_ackermann", [0.5, 0.0, 0.0], geometry=rover)
     assert sol.admissible[0] and np.allclose(sol.wheel_speed, 0.5 / 0.15)
     assert regions("outer_ackermann", geometry=rover).polygons
+
+
+@pytest.mark.parametrize("name", ["warp_drive", "", None, ["in_place"]])
+def test_check_mode_and_check_policy_name_the_bad_value_and_the_choices(name):
+    with pytest.raises(ValueError) as mode_error:
+        check_mode(name)
+    assert f"unknown drive mode {name!r}; expected one of {', '.join(DRIVE_MODES)}" == str(mode_error.value)
+    with pytest.raises(ValueError) as policy_error:
+        check_policy(name)
+    assert f"unknown projection policy {name!r}; expected one of paper, twist" == str(policy_error.value)
+
+
+def test_check_mode_and_check_policy_return_a_valid_name():
+    assert [check_mode(name) for name in DRIVE_MODES] == list(DRIVE_MODES)
+    assert [check_policy(name) for name in POLICIES] == list(POLICIES)

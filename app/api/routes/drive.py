@@ -38,7 +38,7 @@ REFUSALS = {
 
 @router.post("/command", response_model=CommandAcceptedOut, responses=REFUSALS, summary="Drive for a while")
 async def command(body: DriveCommandIn, control: Control, driver: Driver, settings: SettingsDep) -> CommandAcceptedOut:
-    duration = body.duration if body.duration is not None else settings.watchdog_s
+    duration = body.duration if body.duration is not None else settings.control.watchdog_s
     with port_errors():
         control.drive((body.vx, body.vy, body.wz), driver, duration)
     vx, vy, wz = control.requested_twist()

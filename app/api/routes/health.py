@@ -48,12 +48,12 @@ async def info(control: Control, settings: SettingsDep) -> InfoOut:
         speed_limits=SpeedLimitsOut(max_linear=max_linear, max_angular=max_angular),
         api_max_linear_speed=API_MAX_LINEAR_SPEED,
         api_max_yaw_rate=API_MAX_YAW_RATE,
-        control_rate_hz=settings.control_rate_hz,
-        state_rate_hz=settings.state_rate_hz,
-        watchdog_s=settings.watchdog_s,
-        lease_timeout_s=settings.lease_timeout_s,
-        token_required=settings.token is not None,
-        backend=settings.backend,
+        control_rate_hz=settings.control.control_rate_hz,
+        state_rate_hz=settings.control.state_rate_hz,
+        watchdog_s=settings.control.watchdog_s,
+        lease_timeout_s=settings.control.lease_timeout_s,
+        token_required=settings.server.token is not None,
+        backend=settings.rover.backend,
         viser_path="/viser/",
     )
 

@@ -132,10 +132,10 @@ async def teleop(websocket: WebSocket) -> None:
             "type": "hello",
             "client_id": client.id,
             "can_drive": client.can_drive,
-            "token_required": settings.token is not None,
-            "watchdog_s": settings.watchdog_s,
-            "lease_timeout_s": settings.lease_timeout_s,
-            "state_rate_hz": settings.state_rate_hz,
+            "token_required": settings.server.token is not None,
+            "watchdog_s": settings.control.watchdog_s,
+            "lease_timeout_s": settings.control.lease_timeout_s,
+            "state_rate_hz": settings.control.state_rate_hz,
             "max_frame_bytes": MAX_TELEOP_FRAME,
         }
     )
