@@ -23,7 +23,7 @@ from backend.interface import ArmRefused
 from .diagnostics import DIAGNOSTIC_WINDOW
 from .estimator import ENCODER_JUMP_SLACK, RESET_SETTLE, TRACE_MIN_STEP
 from .inputs import MAX_DRIVE_DURATION, twist_from_icr
-from .loop import ControlLoop, controller_config
+from .loop import ControlLoop
 from .mailbox import REQUEST_DEADLINE  # a copy: the mailbox reads app.control.mailbox.REQUEST_DEADLINE
 from .safety import EStopLatched
 
@@ -37,6 +37,5 @@ __all__ = [
     "ArmRefused",
     "ControlLoop",
     "EStopLatched",
-    "controller_config",
     "twist_from_icr",
 ]

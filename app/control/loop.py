@@ -20,7 +20,7 @@ on the target the safety gate admits; send under the send lock; publish (publish
 Commands: WheelCommand.mode is the mode the goals were solved in (PhaseController.goal_mode), not
 the one asked for: the old mode while decelerating before a switch. A backend whose rover steers
 itself from the twist (BackendStatus.steering is BODY_TWIST) gets re-steers at creep speed
-(settings.creep_speed) instead of zeros; the loop reads that from the status every tick.
+(settings.control.creep_speed) instead of zeros; the loop reads that from the status every tick.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from app.lease import Lease
 from app.settings import Settings
 from backend.state import Phase, RoverState
 from backend.interface import Backend, BackendStatus, SteeringCommand, WheelCommand
-from kinematics import POLICIES, ControllerConfig, ControlOutput, PhaseController, RoverGeometry, get_mode
+from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, get_mode
 
 from .diagnostics import Diagnostics
 from .estimator import Estimator
@@ -50,20 +50,6 @@ log = logging.getLogger(__name__)
 
 #: PhaseController phase name -> the published Phase.
 _PHASES = {phase.value: phase for phase in Phase}
-
-
-def controller_config(settings: Settings) -> ControllerConfig:
-    """The PhaseController's tuning from the app settings: ramps linear_accel [m/s^2] and
-    yaw_accel [rad/s^2], steer_tolerance [rad], confirm time [s], stopped_wheel_rate [rad/s] and
-    creep_speed [m/s]."""
-    return ControllerConfig(
-        linear_accel=settings.linear_accel,
-        yaw_accel=settings.yaw_accel,
-        steer_tolerance=settings.steer_tolerance,
-        confirm_time=settings.confirm_s,
-        stopped_wheel_rate=settings.stopped_wheel_rate,
-        creep_speed=settings.creep_speed,
-    )
 
 
 class ControlLoop:
@@ -84,21 +70,21 @@ class ControlLoop:
         self._geometry = geometry
         self._settings = settings
         self._clock = clock
-        self._period = 1.0 / settings.control_rate_hz
-        self._lease = Lease(settings.lease_timeout_s)
+        self._period = 1.0 / settings.control.control_rate_hz
+        self._lease = Lease(settings.control.lease_timeout_s)
         self._t0 = clock()
         # Guards the operator inputs and the e-stop latch, so a tick reads both at one instant.
         self._lock = threading.Lock()
-        self._inputs = OperatorInputs(settings.mode, settings.policy, settings.max_linear_speed, settings.max_yaw_rate)
+        self._inputs = OperatorInputs(settings.control.mode, settings.control.policy, settings.control.max_linear_speed, settings.control.max_yaw_rate)
         self._gate = SafetyGate(backend, self._lock, self._inputs.watchdog)
         self._mailbox = Mailbox(self._apply_request)
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
 
         # Loop-owned state (only the loop thread touches these).
-        self._controller = PhaseController(geometry, settings.mode, controller_config(settings), policy=settings.policy)
+        self._controller = PhaseController(geometry, settings.control.mode, settings.control.controller_config(), policy=settings.control.policy)
         self._out: ControlOutput = self._controller.output()  # this tick's goals
-        self._estimator = Estimator(geometry, self._period, self._t0, settings.trace_capacity, settings.trace_rate_hz)
+        self._estimator = Estimator(geometry, self._period, self._t0, settings.traces.trace_capacity, settings.traces.trace_rate_hz)
         self._status: BackendStatus | None = None
         self._phase = Phase.FAULT
         self._message = "waiting for telemetry"
@@ -106,7 +92,7 @@ class ControlLoop:
         self._request_seq_seen = 0
 
         self._publisher = Publisher(geometry, self._t0)
-        self._diagnostics = Diagnostics(settings.control_rate_hz, self._period)
+        self._diagnostics = Diagnostics(settings.control.control_rate_hz, self._period)
         self._publish(self._t0)
 
     # ---------------------------------------------------------------- lifecycle
@@ -216,8 +202,7 @@ class ControlLoop:
             self._inputs.set_mode(mode)
 
     def set_policy(self, policy: str, source: str | None = None) -> None:
-        if policy not in POLICIES:
-            raise ValueError(f"unknown projection policy {policy!r}; expected one of {', '.join(POLICIES)}")
+        check_policy(policy)
         if source is not None:
             self._lease.check(source, self._clock(), "change the projection policy")
         with self._lock:
@@ -242,7 +227,7 @@ class ControlLoop:
         client holds it, EStopLatched while the e-stop is latched, ValueError on bad numbers."""
         request = finite_twist(twist)
         if duration is None:
-            duration = self._settings.watchdog_s
+            duration = self._settings.control.watchdog_s
         check_duration(duration)
         now = self._clock()
         with self._lock:
@@ -383,7 +368,7 @@ class ControlLoop:
         controller = self._controller
         if self._estimator.measure(telemetry, now):
             controller.reset(self._estimator.steer)  # hold the steering where the rover has it
-        fault = fault_reason(telemetry, status, now, self._settings.telemetry_timeout_s)
+        fault = fault_reason(telemetry, status, now, self._settings.control.telemetry_timeout_s)
 
         twist_steered = status.steering is SteeringCommand.BODY_TWIST
         if twist_steered != controller.twist_steered:
