@@ -54,6 +54,7 @@ from viser.extras import ViserUrdf
 from app.gui import call_port, shadow_pose, source_of
 from app.state import ControlPort, RoverState
 from kinematics import DRIVE_MODES, RoverGeometry, regions, solve
+from kinematics.rotations import body_up, quat_from_matrix, quat_from_rpy, quat_multiply
 
 log = logging.getLogger(__name__)
 
@@ -265,43 +266,6 @@ def axle_segments(
     return np.stack([wheel_positions, wheel_positions + reach[:, None] * axle], axis=1)
 
 
-def quat_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """The unit quaternion (w, x, y, z) of roll, pitch, yaw [rad] (ZYX, REP-103), in closed form.
-
-    Same rotation as viser.transforms.SO3.from_rpy_radians, without its three exp maps and
-    array allocations (it runs for every pose, every scene tick).
-    """
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
-def quat_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
-    """Hamilton product a * b of two (w, x, y, z) quaternions: rotate by b, then by a."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def body_up(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
-    """The body's +z axis in the world frame for roll, pitch, yaw [rad] (ZYX): R[:, 2]."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return (cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr)
-
-
 def _lift(points_2d: np.ndarray, z: float) -> np.ndarray:
     """(..., 2) plane points to (..., 3) at height z [m], float32 for viser."""
     out = np.empty(points_2d.shape[:-1] + (3,), dtype=np.float32)
@@ -428,7 +392,7 @@ class _JointPoser:
             axis = axis / np.linalg.norm(axis)
             self._handles.append(handle)
             self._cfg_index.append(index[joint.name])
-            self._origin_wxyz.append(tuple(float(v) for v in vtf.SO3.from_matrix(origin[:3, :3]).wxyz))
+            self._origin_wxyz.append(quat_from_matrix(origin[:3, :3]))
             self._axis.append((float(axis[0]), float(axis[1]), float(axis[2])))
         self._sent = [0.0] * len(self._handles)
 

@@ -13,6 +13,8 @@ import math
 import numpy as np
 import pybullet as p
 
+from kinematics.rotations import Quaternion, quat_from_rpy, to_xyzw
+
 #: Largest slope the inclined plane accepts [rad] (30 deg, the issue's range).
 MAX_SLOPE = math.radians(30.0)
 
@@ -72,16 +74,15 @@ class InclineTerrain:
         s = math.sin(self.slope)
         return np.array([-s * math.cos(self.heading), -s * math.sin(self.heading), math.cos(self.slope)])
 
-    def orientation(self) -> tuple[float, float, float, float]:
-        """Quaternion turning the world z axis into the plane normal."""
-        return _quat_mul(
-            p.getQuaternionFromEuler((0.0, 0.0, self.heading)), p.getQuaternionFromEuler((0.0, -self.slope, 0.0))
-        )
+    def orientation(self) -> Quaternion:
+        """Quaternion (w, x, y, z) turning the world z axis into the plane normal: a turn to the
+        heading, then the slope pitched down about the turned y axis."""
+        return quat_from_rpy(0.0, -self.slope, self.heading)
 
     def build(self, client: int) -> int:
         shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
         return p.createMultiBody(
-            0.0, shape, basePosition=(0.0, 0.0, 0.0), baseOrientation=self.orientation(), physicsClientId=client
+            0.0, shape, basePosition=(0.0, 0.0, 0.0), baseOrientation=to_xyzw(self.orientation()), physicsClientId=client
         )
 
     def describe(self) -> dict:
@@ -219,17 +220,6 @@ class HeightfieldTerrain:
 
 
 Terrain = FlatTerrain | InclineTerrain | HeightfieldTerrain
-
-
-def _quat_mul(a, b) -> tuple[float, float, float, float]:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
 
 
 def make_terrain(kind: str, *, slope_deg: float = 0.0, heading_deg: float = 0.0, seed: int = 0) -> Terrain:

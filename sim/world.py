@@ -22,6 +22,7 @@ import pybullet as p
 
 from backend.interface import Pose3D, Telemetry
 from kinematics.geometry import ARCHIMEDE_SERVO_TORQUE, RoverGeometry
+from kinematics.rotations import quat_from_matrix, to_xyzw
 from sim.description import WHEEL_NAMES, WHEEL_WIDTH, pivot_height, urdf_path
 from sim.sensors import Encoders, SensorConfig
 from sim.soils import MIN_NORMAL_FORCE, SlipModel, Soil, resolve_ground
@@ -131,25 +132,6 @@ def _check_pose(pose) -> tuple[float, float, float]:
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise ValueError(f"pose must be (x [m], y [m], yaw [rad]), finite, got {pose!r}")
     return values
-
-
-def _quaternion_from_matrix(rotation: np.ndarray) -> tuple[float, float, float, float]:
-    # Shepperd's method on the largest diagonal term keeps it well conditioned.
-    m = rotation
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        q = (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s
-    return tuple(float(v) for v in q)  # type: ignore[return-value]
 
 
 class SimWorld:
@@ -277,7 +259,7 @@ class SimWorld:
         x_axis /= np.linalg.norm(x_axis)
         y_axis = np.cross(normal, x_axis)
         rotation = np.column_stack([x_axis, y_axis, normal])
-        return tuple(foot + normal * height), _quaternion_from_matrix(rotation)
+        return tuple(foot + normal * height), to_xyzw(quat_from_matrix(rotation))
 
     # -- commands -------------------------------------------------------------------------------
     def command(self, steer, wheel_speed) -> None:

@@ -1,5 +1,5 @@
-"""The scene's pure geometry: click ray -> ground plane -> rover frame, polygon fills, axle lines,
-and the closed-form rotations the scene uses instead of viser.transforms on its hot path."""
+"""The scene's pure geometry: click ray -> ground plane -> rover frame, polygon fills, axle lines.
+(The closed-form rotations it uses are kinematics.rotations: tests/kinematics/test_rotations.py.)"""
 
 from __future__ import annotations
 
@@ -16,10 +16,7 @@ from app.scene import (
     GroundFrame,
     annular_sector,
     axle_segments,
-    body_up,
     pick_icr,
-    quat_from_rpy,
-    quat_multiply,
     ray_plane_intersection,
     triangulate_polygon,
     world_to_ground,
@@ -166,31 +163,3 @@ def test_without_an_icr_the_axles_are_short_stubs_through_each_wheel():
     assert segments.mean(axis=1) == pytest.approx(geometry.wheel_positions)
     assert np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1) == pytest.approx(np.full(4, 0.6))
     assert segments[:, 1, 0] == pytest.approx(segments[:, 0, 0])  # straight wheels: axles along y
-
-
-_ANGLE = st.floats(-math.pi, math.pi, allow_nan=False)
-
-
-@settings(max_examples=200, deadline=None)
-@given(_ANGLE, st.floats(-1.5, 1.5), _ANGLE)
-def test_closed_form_rpy_quaternion_and_up_axis_match_viser_transforms(roll, pitch, yaw):
-    # Oracle: viser.transforms (exp maps composed as yaw * pitch * roll).
-    reference = vtf.SO3.from_rpy_radians(roll, pitch, yaw)
-    wxyz = np.array(quat_from_rpy(roll, pitch, yaw))
-    assert abs(float(np.dot(wxyz, reference.wxyz))) == pytest.approx(1.0, abs=1e-12)
-    assert np.linalg.norm(wxyz) == pytest.approx(1.0, abs=1e-12)
-    assert np.allclose(body_up(roll, pitch, yaw), reference.as_matrix()[:, 2], atol=1e-12)
-
-
-@settings(max_examples=100, deadline=None)
-@given(_ANGLE, _ANGLE, _ANGLE, _ANGLE)
-def test_quaternion_product_composes_rotations_like_so3(a_roll, a_yaw, b_pitch, b_yaw):
-    a = vtf.SO3.from_rpy_radians(a_roll, 0.3, a_yaw)
-    b = vtf.SO3.from_rpy_radians(0.2, b_pitch, b_yaw)
-    product = np.array(quat_multiply(tuple(a.wxyz), tuple(b.wxyz)))
-    assert np.allclose((a @ b).as_matrix(), vtf.SO3(product).as_matrix(), atol=1e-12)
-
-
-def test_level_rover_rotation_is_a_pure_yaw():
-    assert quat_from_rpy(0.0, 0.0, math.pi / 2) == pytest.approx((math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)))
-    assert body_up(0.0, 0.0, 1.2) == pytest.approx((0.0, 0.0, 1.0))
