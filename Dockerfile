@@ -14,6 +14,7 @@ WORKDIR /opt/archimede
 COPY pyproject.toml README.md ./
 COPY kinematics ./kinematics
 COPY backend ./backend
+COPY description ./description
 COPY sim ./sim
 COPY rover_link ./rover_link
 COPY app ./app

@@ -443,8 +443,8 @@ def reality_gap(
     length), real_/sim_ path length, slip statistics of each run, and per-wheel speed and steer
     differences (real - sim).
     """
+    from description.terrain import FlatTerrain
     from kinematics import Odometry
-    from sim.terrain import FlatTerrain
     from sim.world import DT, SimConfig, SimWorld
 
     if len(data) < 2:

@@ -25,6 +25,7 @@ from pathlib import Path
 import viser
 
 from backend.interface import Backend
+from description.robot import urdf_path
 from kinematics import RoverGeometry
 
 from .analysis_worker import AnalysisWorker
@@ -145,8 +146,6 @@ class Runtime:
             with contextlib.redirect_stdout(io.StringIO()):
                 self.viser, self.viser_secret = start_private_viser("Archimede rover")
             self.viser_port = self.viser.get_port()
-            from sim.description import urdf_path
-
             self.gui = RoverGui(
                 self.viser,
                 self.port,

@@ -53,12 +53,12 @@ from viser.extras import ViserUrdf
 
 from app.gui import call_port, shadow_pose, source_of
 from app.state import ControlPort, RoverState
+from backend.interface import WHEEL_NAMES
+from description.terrain import HeightfieldTerrain
 from kinematics import DRIVE_MODES, RoverGeometry, regions, solve
 from kinematics.rotations import body_up, quat_from_matrix, quat_from_rpy, quat_multiply
 
 log = logging.getLogger(__name__)
-
-WHEEL_NAMES = ("fl", "fr", "rl", "rr")
 
 #: Region fill colours (RGB) by kind, and the translation-heading fans.
 REGION_COLOURS = {"outer": (30, 100, 230), "inner": (0, 150, 120), "lateral": (230, 130, 0)}
@@ -428,7 +428,7 @@ class RoverScene:
 
     server: a running viser server; geometry: the rover's RoverGeometry (wheel positions for
     arrows and axle lines, steering limits); urdf_path: the URDF shown under /rover (the one
-    sim.description.urdf_path() returns); port: the control loop, used when the operator clicks
+    description.robot.urdf_path() returns); port: the control loop, used when the operator clicks
     the ground to drive about an ICR.
 
     update(state) is meant to be called from one thread at ~30 Hz; clicks and GUI callbacks
@@ -447,7 +447,7 @@ class RoverScene:
     ) -> None:
         urdf_path = Path(urdf_path)
         if not urdf_path.is_file():
-            raise ValueError(f"urdf_path {str(urdf_path)!r} is not a file; pass sim.description.urdf_path()")
+            raise ValueError(f"urdf_path {str(urdf_path)!r} is not a file; pass description.robot.urdf_path()")
         self._server = server
         self._scene = server.scene
         self._geometry = geometry
@@ -785,7 +785,7 @@ class RoverScene:
         self.grid.visible = False  # a level grid would cut through the bumps
 
     def show_terrain(self, description: dict | None) -> None:
-        """Draw the ground a backend describes (its status details["terrain"], sim.terrain's
+        """Draw the ground a backend describes (its status details["terrain"], description.terrain's
         describe()): "flat" (the level grid), "incline" (the grid tilted to the slope) or
         "heightfield" (a mesh rebuilt from the same seeded spec). Unknown kinds keep the level grid."""
         kind = (description or {}).get("kind", "flat")
@@ -801,11 +801,9 @@ class RoverScene:
             axis = np.array([-math.sin(heading), math.cos(heading), 0.0])
             self.grid.wxyz = vtf.SO3.exp(-slope * axis).wxyz
         elif kind == "heightfield":
-            from sim.terrain import HeightfieldTerrain
-
             spec = HeightfieldTerrain.from_description(description)
             stride = max(1, math.ceil(spec.size / TERRAIN_MAX_POINTS))
-            # sim indexes heights [ix, iy]; set_terrain wants rows along y.
+            # The terrain indexes heights [ix, iy]; set_terrain wants rows along y.
             self.set_terrain(spec.heights()[::stride, ::stride].T, spec.spacing * stride)
         elif kind != "flat":
             log.warning("terrain kind %r is not drawn; showing level ground", kind)

@@ -25,8 +25,8 @@ import numpy as np
 
 from backend.interface import WheelCommand
 from bench import machine
+from description.terrain import FlatTerrain, HeightfieldTerrain, InclineTerrain
 from sim.backend import SimBackend
-from sim.terrain import FlatTerrain, HeightfieldTerrain, InclineTerrain
 from sim.world import DT, SimConfig, SimWorld
 
 TARGETS = {"rtf_flat": 15.0, "rtf_heightfield": 8.0}

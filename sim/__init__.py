@@ -2,10 +2,11 @@
 
 Conventions: REP-103 (x forward, y left, z up), wheel order FL, FR, RL, RR, SI units, radians.
 
-Pieces: sim.description (the URDF, shared with the viser scene), sim.terrain (flat, incline,
-heightfield), sim.soils (hard ground, setups A/B, Janosi-Hanamoto slip), sim.sensors (XM430
-encoders), sim.world.SimWorld (synchronous stepping), sim.backend.SimBackend (its own thread),
-sim.scenarios (the paper's experiments), sim.cli (`archimede scenario`).
+Pieces: sim.terrain (PyBullet bodies for description.terrain's flat, incline and heightfield),
+sim.soils (hard ground, setups A/B, Janosi-Hanamoto slip), sim.sensors (XM430 encoders),
+sim.world.SimWorld (synchronous stepping; it loads description.robot's URDF, the file the viser
+scene shows too), sim.backend.SimBackend (its own thread), sim.scenarios (the paper's
+experiments), sim.cli (`archimede scenario`).
 
 Importing `sim` loads nothing heavy; `make_backend` and the submodules import PyBullet.
 """
@@ -13,6 +14,8 @@ Importing `sim` loads nothing heavy; `make_backend` and the submodules import Py
 from __future__ import annotations
 
 import math
+
+from description.terrain import make_terrain
 
 __all__ = ["make_backend"]
 
@@ -37,7 +40,6 @@ def make_backend(
     Call .start() on the result, .close() at the end.
     """
     from sim.backend import SimBackend
-    from sim.terrain import make_terrain
     from sim.world import SimConfig
 
     if not all(math.isfinite(v) for v in (slope_deg, heading_deg)):

@@ -32,11 +32,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from analysis import metrics as figures
+from description.terrain import FlatTerrain, InclineTerrain, Terrain
 from kinematics import DRIVE_MODES, Odometry, RoverGeometry, integrate_se2, solve
 from kinematics.phases import ControllerConfig, PhaseController
 from sim.sensors import SensorConfig
 from sim.soils import resolve_ground
-from sim.terrain import FlatTerrain, InclineTerrain, Terrain
 from sim.world import DT, SimConfig, SimWorld
 
 #: Physics steps per control tick (240 Hz / 2 = 120 Hz control).

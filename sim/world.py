@@ -20,13 +20,14 @@ import math
 import numpy as np
 import pybullet as p
 
-from backend.interface import Pose3D, Telemetry
+from backend.interface import WHEEL_NAMES, Pose3D, Telemetry
+from description.robot import WHEEL_WIDTH, pivot_height, urdf_path
+from description.terrain import FlatTerrain, Terrain
 from kinematics.geometry import ARCHIMEDE_SERVO_TORQUE, RoverGeometry
 from kinematics.rotations import quat_from_matrix, to_xyzw
-from sim.description import WHEEL_NAMES, WHEEL_WIDTH, pivot_height, urdf_path
 from sim.sensors import Encoders, SensorConfig
 from sim.soils import MIN_NORMAL_FORCE, SlipModel, Soil, resolve_ground
-from sim.terrain import FlatTerrain, Terrain
+from sim.terrain import build_terrain
 
 #: Physics step [s] (240 Hz), fixed.
 DT = 1.0 / 240.0
@@ -194,7 +195,7 @@ class SimWorld:
         )
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=cid)
         terrain = self.config.terrain
-        self.ground_id = terrain.build(cid)
+        self.ground_id = build_terrain(terrain, cid)
         p.changeDynamics(self.ground_id, -1, lateralFriction=self.soil.contact_friction, physicsClientId=cid)
 
         base_position, base_orientation = self._spawn_pose(x, y, yaw)

@@ -100,7 +100,7 @@ def test_report_of_a_recording_with_known_slip(tmp_path):
 
 
 def test_twin_of_a_simulated_session_reproduces_it(scripted_session, tmp_path):
-    from sim.terrain import InclineTerrain
+    from description.terrain import InclineTerrain
 
     data = read_recording(scripted_session)
     same = report.reality_gap(data, soil="hard")

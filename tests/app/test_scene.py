@@ -21,12 +21,12 @@ import websockets.sync.client
 import zstandard
 
 import sim
-import sim.description
 from app.control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
 from app.scene import RoverScene, format_pick
 from app.settings import Settings
 from app.state import Phase, RoverState, WheelState
+from description.robot import urdf_path
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
 
 DEADLINE_S = 10.0
@@ -242,7 +242,7 @@ def port():
 
 @pytest.fixture
 def scene(server, port):
-    scene = RoverScene(server, RoverGeometry.archimede(), sim.description.urdf_path(), port)
+    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), port)
     yield scene
     scene.close()
 
@@ -432,7 +432,7 @@ def test_traces_are_bounded(server, port, monkeypatch):
 
     monkeypatch.setattr(scene_module, "TRACE_CHUNK_POINTS", 10)
     monkeypatch.setattr(scene_module, "TRACE_MAX_POINTS", 40)
-    scene = RoverScene(server, RoverGeometry.archimede(), sim.description.urdf_path(), port, gui=False)
+    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), port, gui=False)
     try:
         for i in range(500):
             scene.update(make_state(truth=(0.02 * i, 0.0, 0.285, 0.0, 0.0, 0.0)))
@@ -545,7 +545,7 @@ def test_a_heightfield_backend_gets_a_terrain_mesh_and_an_incline_a_tilted_grid(
 
 
 def test_close_removes_the_scene(server, port):
-    scene = RoverScene(server, RoverGeometry.archimede(), sim.description.urdf_path(), port)
+    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), port)
     scene.update(make_state())
     scene.close()
     scene.close()

@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-import sim.description
 from app.gui import RoverGui, format_shadow, shadow_divergence, shadow_pose
 from app.scene import RoverScene
+from description.robot import urdf_path
 from kinematics import RoverGeometry
 # The scene fixtures are test_scene's own (a viser server, a RoverScene on a FakePort, a mirror
 # client), imported so that pytest finds them here too.
@@ -105,7 +105,7 @@ def test_the_shadow_trace_is_chunked_and_bounded(server, monkeypatch):
 
     monkeypatch.setattr(scene_module, "TRACE_CHUNK_POINTS", 10)
     monkeypatch.setattr(scene_module, "TRACE_MAX_POINTS", 40)
-    scene = RoverScene(server, RoverGeometry.archimede(), sim.description.urdf_path(), FakePort(), gui=False)
+    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), FakePort(), gui=False)
     try:
         for i in range(300):
             scene.update(shadowed(make_state(), (0.02 * i, 0.0, BASE_Z, 0.0, 0.0, 0.0)))

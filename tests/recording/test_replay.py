@@ -167,7 +167,7 @@ def test_replay_feeds_the_live_scene(recording):
 
     from app.scene import RoverScene
     from kinematics import RoverGeometry
-    from sim.description import urdf_path
+    from description.robot import urdf_path
 
     path, states = recording
     replay = Replay.open(path, clock=FakeClock())

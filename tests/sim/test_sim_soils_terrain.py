@@ -1,4 +1,5 @@
-"""The soil table and slip model, and the terrains against PyBullet's own ray casts."""
+"""The soil table and slip model, and the terrains' PyBullet bodies against their own heights and
+normals (PyBullet's ray casts)."""
 
 import math
 
@@ -6,9 +7,10 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from sim.description import WHEEL_WIDTH
+from description.robot import WHEEL_WIDTH
+from description.terrain import HeightfieldTerrain, InclineTerrain
 from sim.soils import GROUSERS, MAX_SLIP, SETUPS, SOILS, SlipModel, StrengthField, janosi_hanamoto, resolve_ground
-from sim.terrain import FlatTerrain, HeightfieldTerrain, InclineTerrain, make_terrain
+from sim.terrain import build_terrain
 
 
 def test_every_loose_soil_parameter_has_a_source():
@@ -79,7 +81,7 @@ def _ray_height(client, x, y):
 
 def test_incline_height_and_normal_match_pybullet(client):
     terrain = InclineTerrain(math.radians(17.0), heading=math.radians(-30.0))
-    terrain.build(client)
+    build_terrain(terrain, client)
     for x, y in [(1.0, 0.0), (-2.0, 1.5), (0.3, -3.0)]:
         z, normal = _ray_height(client, x, y)
         assert z == pytest.approx(terrain.height(x, y), abs=1e-6)
@@ -90,7 +92,7 @@ def test_incline_height_and_normal_match_pybullet(client):
 
 def test_heightfield_matches_pybullet_is_seeded_and_level_at_the_start(client):
     terrain = HeightfieldTerrain(seed=11, size=64, spacing=0.1, rms_height=0.04)
-    terrain.build(client)
+    build_terrain(terrain, client)
     rng = np.random.default_rng(2)
     for x, y in rng.uniform(-2.5, 2.5, (100, 2)):
         assert _ray_height(client, x, y)[0] == pytest.approx(terrain.height(x, y), abs=0.004)
@@ -101,25 +103,6 @@ def test_heightfield_matches_pybullet_is_seeded_and_level_at_the_start(client):
     assert np.std(heights) > 0.02
 
 
-def test_make_terrain_by_name():
-    assert make_terrain("flat") == FlatTerrain()
-    assert make_terrain("incline", slope_deg=10, heading_deg=90) == InclineTerrain(math.radians(10), math.radians(90))
-    assert make_terrain("heightfield", seed=3) == HeightfieldTerrain(seed=3)
-    with pytest.raises(ValueError, match="terrain must be one of"):
-        make_terrain("stairs")
-    with pytest.raises(ValueError, match="size"):
-        HeightfieldTerrain(size=8)
-
-
-def test_heightfield_description_rebuilds_the_same_heights():
-    terrain = HeightfieldTerrain(seed=5, size=48, spacing=0.08, rms_height=0.03, correlation_length=0.3, flat_radius=0.4)
-    description = terrain.describe()
-    assert description["flat_radius_m"] == 0.4
-    rebuilt = HeightfieldTerrain.from_description(description)
-    assert rebuilt == terrain
-    np.testing.assert_array_equal(rebuilt.heights(), terrain.heights())
-    # The pad radius changes the heights, so a viewer that dropped it would draw another ground.
-    assert not np.array_equal(HeightfieldTerrain(seed=5, size=48, spacing=0.08, rms_height=0.03,
-                                                 correlation_length=0.3).heights(), terrain.heights())
-    with pytest.raises(ValueError, match="not a heightfield"):
-        HeightfieldTerrain.from_description({"kind": "flat"})
+def test_a_terrain_that_is_not_a_description_terrain_is_refused(client):
+    with pytest.raises(ValueError, match="terrain must be a FlatTerrain"):
+        build_terrain("flat", client)

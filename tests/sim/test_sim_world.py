@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim.sensors import SensorConfig
-from sim.terrain import HeightfieldTerrain, InclineTerrain
+from description.terrain import HeightfieldTerrain, InclineTerrain
 from sim.world import DT, SimConfig, SimWorld
 
 #: Slack on the steering range the physics may show at the limit stop [rad].

@@ -2,7 +2,7 @@
 
 One file per wheel set is checked in beside this module (`archimede_low_grousers.urdf`,
 `archimede_high_grousers.urdf`); PyBullet and the viser scene both load that same file through
-`urdf_path()`. Regenerate after a geometry change with `python -m sim.description`; a test
+`urdf_path()`. Regenerate after a geometry change with `python -m description.robot`; a test
 checks the files against `generate_urdf()`.
 
 Frames (REP-103, x forward, y left, z up): `base_link` sits on the differential pivot, at the
@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 from pathlib import Path
 
+from backend.interface import WHEEL_NAMES
 from kinematics.geometry import (
     ARCHIMEDE_BODY_MASS,
     ARCHIMEDE_HEIGHT,
@@ -40,7 +40,6 @@ from kinematics.geometry import (
     RoverGeometry,
 )
 
-WHEEL_NAMES = ("fl", "fr", "rl", "rr")
 WHEEL_SETS = tuple(sorted(ARCHIMEDE_WHEEL_RADIUS))
 
 #: Wheel width [m] (assumed; the paper gives diameters only).
@@ -69,15 +68,6 @@ _COLOURS = {
     "steer": "0.10 0.35 0.75 1",
     "wheel": "0.08 0.08 0.08 1",
 }
-
-
-@dataclass(frozen=True)
-class WheelSetInfo:
-    """What the description holds for one wheel set, for checks against RoverGeometry."""
-
-    wheel_set: str
-    geometry: RoverGeometry
-    pivot_height: float  # bogie pivot above flat ground at rest [m]
 
 
 def urdf_path(wheel_set: str = "low_grousers") -> Path:
@@ -215,12 +205,6 @@ def generate_urdf(geometry: RoverGeometry, name: str | None = None) -> str:
             )
     ET.indent(robot, space="  ")
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
-
-
-def wheel_set_info(wheel_set: str) -> WheelSetInfo:
-    """The Archimede geometry of a wheel set with the description's derived heights."""
-    geometry = RoverGeometry.archimede(wheel_set)  # raises ValueError on an unknown set
-    return WheelSetInfo(wheel_set=wheel_set, geometry=geometry, pivot_height=pivot_height(geometry.wheel_radius))
 
 
 def write_urdfs() -> list[Path]:
