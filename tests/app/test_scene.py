@@ -428,10 +428,10 @@ def test_traces_grow_in_chunks_and_clear_on_a_new_epoch(scene, client):
 
 
 def test_traces_are_bounded(server, port, monkeypatch):
-    import app.scene as scene_module
+    import app.scene.traces as traces_module
 
-    monkeypatch.setattr(scene_module, "TRACE_CHUNK_POINTS", 10)
-    monkeypatch.setattr(scene_module, "TRACE_MAX_POINTS", 40)
+    monkeypatch.setattr(traces_module, "TRACE_CHUNK_POINTS", 10)
+    monkeypatch.setattr(traces_module, "TRACE_MAX_POINTS", 40)
     scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), port, gui=False)
     try:
         for i in range(500):

@@ -16,12 +16,15 @@ from app.scene import (
     GroundFrame,
     annular_sector,
     axle_segments,
+    heightfield_mesh,
     pick_icr,
     ray_plane_intersection,
+    region_parts,
     triangulate_polygon,
     world_to_ground,
 )
-from kinematics import RoverGeometry, regions
+from app.scene.geometry import RegionMesh
+from kinematics import DRIVE_MODES, RoverGeometry, regions
 
 
 def _area(vertices: np.ndarray, faces: np.ndarray) -> float:
@@ -163,3 +166,41 @@ def test_without_an_icr_the_axles_are_short_stubs_through_each_wheel():
     assert segments.mean(axis=1) == pytest.approx(geometry.wheel_positions)
     assert np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1) == pytest.approx(np.full(4, 0.6))
     assert segments[:, 1, 0] == pytest.approx(segments[:, 0, 0])  # straight wheels: axles along y
+
+
+def test_a_height_field_mesh_has_a_vertex_per_sample_and_two_triangles_per_cell():
+    heights = np.arange(12.0).reshape(3, 4)  # rows along y, columns along x
+    vertices, faces = heightfield_mesh(heights, 0.5, centre=(1.0, -2.0))
+    assert vertices.shape == (12, 3) and faces.shape == (2 * 2 * 3, 3) and faces.dtype == np.uint32
+    assert vertices[:, 2] == pytest.approx(heights.ravel())
+    # Centred on `centre`; x runs along a row, y down the columns.
+    assert vertices[:, :2].mean(axis=0) == pytest.approx((1.0, -2.0))
+    assert vertices[1, :2] - vertices[0, :2] == pytest.approx((0.5, 0.0))
+    assert vertices[4, :2] - vertices[0, :2] == pytest.approx((0.0, 0.5))
+    assert _area(vertices * np.array([1.0, 1.0, 0.0]), faces) == pytest.approx(1.5 * 1.0)
+
+
+@pytest.mark.parametrize(
+    ("heights", "cell_size", "named"),
+    [
+        (np.zeros(4), 0.1, "heights must be"),
+        (np.zeros((1, 5)), 0.1, "heights must be"),
+        (np.array([[0.0, np.nan], [0.0, 0.0]]), 0.1, "heights must be"),
+        (np.zeros((2, 2)), 0.0, "cell_size must be"),
+        (np.zeros((2, 2)), math.inf, "cell_size must be"),
+    ],
+    ids=["one_dimensional", "one_row", "nan", "zero_cell", "infinite_cell"],
+)
+def test_a_height_field_that_is_not_a_finite_grid_is_refused(heights, cell_size, named):
+    with pytest.raises(ValueError, match=named):
+        heightfield_mesh(heights, cell_size)
+
+
+@pytest.mark.parametrize("mode", list(DRIVE_MODES))
+def test_every_mode_has_region_pieces_with_unique_names_on_the_lifted_plane(mode):
+    parts = region_parts(mode, RoverGeometry.archimede())
+    assert parts
+    assert len({part.name for part in parts}) == len(parts)
+    for part in parts:
+        if isinstance(part, RegionMesh):
+            assert part.faces.shape[0] > 0 and np.all(part.vertices[:, 2] > 0.0)

@@ -101,10 +101,10 @@ def test_the_shadow_trace_grows_in_its_own_colour_and_clears_on_a_new_epoch(scen
 
 
 def test_the_shadow_trace_is_chunked_and_bounded(server, monkeypatch):
-    import app.scene as scene_module
+    import app.scene.traces as traces_module
 
-    monkeypatch.setattr(scene_module, "TRACE_CHUNK_POINTS", 10)
-    monkeypatch.setattr(scene_module, "TRACE_MAX_POINTS", 40)
+    monkeypatch.setattr(traces_module, "TRACE_CHUNK_POINTS", 10)
+    monkeypatch.setattr(traces_module, "TRACE_MAX_POINTS", 40)
     scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), FakePort(), gui=False)
     try:
         for i in range(300):

@@ -1,8 +1,8 @@
-"""The viser side panel: drive mode, projection policy, speed limits, e-stop, readouts, a live
-plot of odometry error against distance travelled, and (with a shadow simulation) the gap
-between the rover and the simulation fed the same commands.
+"""RoverGui: the viser side panel's drive controls and readouts. Drive mode, projection
+policy, speed limits, e-stop, reset and clear; the status, pose and wheel readouts, a live plot
+of odometry error against distance travelled, and (with a shadow simulation) the gap between
+the rover and the simulation fed the same commands.
 
-Units: metres, radians, seconds in code; readouts show degrees where a person reads angles.
 The panel is shared by every tab (server.gui): mode, limits and e-stop are global to the rover,
 but each request carries the tab's own lease source ("viser:<client id>"), so a tab cannot
 change the rover under another client's lease; a refusal is shown in that tab only.
@@ -11,20 +11,19 @@ Readouts are re-rendered at READOUT_HZ and sent only when their text changed.
 
 from __future__ import annotations
 
-import logging
 import math
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 import viser
 
-from app.state import ControlPort, Phase, RoverState
+from app.state import ControlPort, RoverState
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
 
-log = logging.getLogger(__name__)
+from .events import call_port, source_of
+from .readouts import format_pose, format_shadow, format_status, format_wheels
+from .shadow import has_shadow, shadow_divergence
 
 #: How often the readouts and the plot are re-rendered at most [Hz].
 READOUT_HZ = 4.0
@@ -37,204 +36,6 @@ PLOT_MAX_POINTS = 2000
 #: The control loop wants limits above zero, so the sliders start at one step.
 LINEAR_LIMIT_RANGE = (0.01, 1.0, 0.01)
 YAW_LIMIT_RANGE = (0.05, 3.0, 0.05)
-#: A wheel within this of a steering limit is flagged in the readout [rad].
-STEER_LIMIT_WARN = math.radians(3.0)
-
-WHEEL_LABELS = ("FL", "FR", "RL", "RR")
-PHASE_TEXT = {
-    Phase.IDLE: "idle (stopped)",
-    Phase.DRIVE: "driving",
-    Phase.STOPPING: "stopping before a re-steer",
-    Phase.RESTEER: "re-steering (wheels stopped)",
-    Phase.CONFIRM: "confirming steering",
-    Phase.ESTOP: "EMERGENCY STOP",
-    Phase.FAULT: "FAULT (stopped)",
-}
-
-
-def call_port(event: Any, action: str, fn: Callable, *args, **kwargs) -> bool:
-    """Run one ControlPort request for a GUI event; tell that tab why if it is refused.
-
-    The control loop refuses with ValueError (bad input) or RuntimeError (e.g. another client
-    holds the lease); those become a notification in the tab, not a crash of viser's pool.
-    """
-    try:
-        fn(*args, **kwargs)
-        return True
-    except (ValueError, RuntimeError) as error:
-        log.info("viser %s refused: %s", action, error)
-        client = getattr(event, "client", None)
-        if client is not None:
-            client.add_notification(f"Cannot {action}", str(error), auto_close_seconds=5.0, color="red")
-        return False
-
-
-def source_of(event: Any) -> str:
-    """The lease source name for a viser tab: "viser:<client id>"."""
-    client_id = getattr(event, "client_id", None)
-    return f"viser:{client_id if client_id is not None else 'server'}"
-
-
-def _shadow_report(state: RoverState) -> dict | None:
-    """The shadow simulation's report in a shadowed backend's status details, or None."""
-    details = state.backend.get("details") if isinstance(state.backend, dict) else None
-    report = details.get("shadow") if isinstance(details, dict) else None
-    return report if isinstance(report, dict) else None
-
-
-def has_shadow(state: RoverState) -> bool:
-    """True when the backend runs a shadow simulation (its report is in the state)."""
-    return _shadow_report(state) is not None
-
-
-def shadow_pose(state: RoverState) -> tuple[float, float, float, float, float, float] | None:
-    """The shadow simulation's base_link pose (x, y, z [m], roll, pitch, yaw [rad]), or None.
-
-    A shadowed backend reports it as state.backend["details"]["shadow"]["pose"]: six numbers,
-    or None (no telemetry yet); non-finite values arrive as None and count as no pose.
-    """
-    report = _shadow_report(state)
-    pose = None if report is None else report.get("pose")
-    if not isinstance(pose, (list, tuple)) or len(pose) != 6:
-        return None
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pose):
-        return None
-    return tuple(float(v) for v in pose)
-
-
-def rover_reference(state: RoverState) -> tuple[str, float, float, float]:
-    """Where the real rover is for comparisons: ("truth" | "odometry", x [m], y [m], yaw [rad]).
-
-    The ground truth when there is one (motion capture), else the app's odometry from the
-    rover's wheels: the same pose the scene draws the rover at.
-    """
-    if state.truth_pose is not None:
-        x, y, _z, _roll, _pitch, yaw = state.truth_pose
-        return "truth", float(x), float(y), float(yaw)
-    x, y, yaw = state.odometry_pose
-    return "odometry", float(x), float(y), float(yaw)
-
-
-def shadow_divergence(state: RoverState) -> tuple[float, float] | None:
-    """(position gap [m] in the plane, heading gap [rad] rover − shadow, wrapped to [-π, π)),
-    or None without a shadow pose."""
-    shadow = shadow_pose(state)
-    if shadow is None:
-        return None
-    _name, x, y, yaw = rover_reference(state)
-    return math.hypot(x - shadow[0], y - shadow[1]), _wrap(yaw - shadow[5])
-
-
-def format_shadow(state: RoverState, max_gap: float, max_heading_gap: float) -> str:
-    """Markdown: rover and shadow-simulation poses, their gap now and its maximum.
-
-    max_gap [m] and max_heading_gap [rad] (absolute): the largest gaps since the traces were
-    last cleared or the rover reset (a reset puts the simulation back with the rover).
-    """
-    report = _shadow_report(state) or {}
-    health = ""
-    if not report.get("healthy", True):
-        health = f"  \n**Shadow simulation UNHEALTHY:** {report.get('message') or 'no reason given'}"
-    shadow = shadow_pose(state)
-    if shadow is None:
-        return "Shadow simulation: no pose yet" + health
-    reference, x, y, yaw = rover_reference(state)
-    gap, heading = shadow_divergence(state)
-    rows = [
-        "| | x [m] | y [m] | yaw [°] |",
-        "|---|---:|---:|---:|",
-        f"| rover ({reference}) | {x:+.3f} | {y:+.3f} | {_deg(yaw)} |",
-        f"| shadow sim | {shadow[0]:+.3f} | {shadow[1]:+.3f} | {_deg(shadow[5])} |",
-    ]
-    lines = [
-        "\n".join(rows),
-        "",
-        f"**Position gap:** {gap:.3f} m (max {max_gap:.3f} m)  \n"
-        f"**Heading gap:** {_deg(heading)}° (max {math.degrees(max_heading_gap):.1f}°)  \n"
-        "Max since the last reset or clear." + health,
-    ]
-    return "\n".join(lines)
-
-
-def _deg(angle: float) -> str:
-    return f"{math.degrees(angle):+.1f}"
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def format_status(state: RoverState) -> str:
-    """Markdown for phase, e-stop, control, link and the command's admissibility."""
-    backend = state.backend or {}
-    link = backend.get("link", "unknown")
-    link = getattr(link, "value", link)
-    health = "healthy" if backend.get("healthy", True) else "UNHEALTHY"
-    armed = ""
-    if backend.get("requires_arming"):
-        armed = ", armed" if backend.get("armed") else ", NOT ARMED"
-    message = backend.get("message") or ""
-    age = backend.get("telemetry_age")
-    age_text = f", telemetry {age * 1000:.0f} ms old" if isinstance(age, (int, float)) else ""
-    holder = f"`{state.lease_holder}`" if state.lease_holder else "nobody (free)"
-    phase = state.phase if isinstance(state.phase, Phase) else Phase(state.phase)
-    projected = "yes: as commanded" if state.admissible else "**no: projected to the nearest admissible motion**"
-    vx, vy, wz = state.command
-    ax, ay, aw = state.twist
-    lines = [
-        f"**Phase:** {PHASE_TEXT.get(phase, phase.value)}",
-        f"**E-stop:** {'**LATCHED**' if state.estop else 'released'}",
-        f"**Control:** {holder}",
-        f"**Link:** {backend.get('name', 'backend')} {link} ({health}{armed}{age_text})"
-        + (f" — {message}" if message else ""),
-        f"**Mode:** {DRIVE_MODES[state.mode].label if state.mode in DRIVE_MODES else state.mode}, "
-        f"policy {state.policy}",
-        f"**Command:** vx {vx:+.2f} m/s, vy {vy:+.2f} m/s, wz {wz:+.2f} rad/s",
-        f"**Achieved:** vx {ax:+.2f} m/s, vy {ay:+.2f} m/s, wz {aw:+.2f} rad/s",
-        f"**Admissible:** {projected}",
-    ]
-    if state.message:
-        lines.insert(0, f"**⚠ {state.message}**")
-    return "  \n".join(lines)
-
-
-def format_pose(state: RoverState) -> str:
-    """Markdown table: truth and odometry pose and their difference."""
-    ox, oy, oyaw = state.odometry_pose
-    rows = ["| | x [m] | y [m] | yaw [°] |", "|---|---:|---:|---:|"]
-    if state.truth_pose is not None:
-        tx, ty, _tz, _roll, _pitch, tyaw = state.truth_pose
-        rows.append(f"| truth | {tx:+.3f} | {ty:+.3f} | {_deg(tyaw)} |")
-    rows.append(f"| odometry | {ox:+.3f} | {oy:+.3f} | {_deg(oyaw)} |")
-    if state.rover_odometry_pose is not None:
-        rx, ry, ryaw = state.rover_odometry_pose
-        rows.append(f"| rover's odometry | {rx:+.3f} | {ry:+.3f} | {_deg(ryaw)} |")
-    if state.truth_pose is not None:
-        rows.append(f"| odometry − truth | {ox - tx:+.3f} | {oy - ty:+.3f} | {_deg(_wrap(oyaw - tyaw))} |")
-    lines = ["\n".join(rows), ""]
-    error = "n/a (no ground truth)" if state.odometry_error is None else f"{state.odometry_error:.3f} m"
-    percent = ""
-    if state.odometry_error is not None and state.distance_travelled > 0.05:
-        percent = f" ({100.0 * state.odometry_error / state.distance_travelled:.1f} % of path)"
-    lines.append(f"Distance travelled {state.distance_travelled:.2f} m, odometry error {error}{percent}")
-    return "\n".join(lines)
-
-
-def format_wheels(state: RoverState) -> str:
-    """Markdown table: each wheel's steering (goal in brackets) against its own limits, its speed."""
-    rows = [
-        "| wheel | steer (goal) [°] | range [°] | speed (goal) [rad/s] |",
-        "|---|---:|:---:|---:|",
-    ]
-    for label, wheel in zip(WHEEL_LABELS, state.wheels):
-        near = min(wheel.steer - wheel.steer_min, wheel.steer_max - wheel.steer)
-        flag = " ⚠ at limit" if near < STEER_LIMIT_WARN else ""
-        low, high = math.degrees(wheel.steer_min), math.degrees(wheel.steer_max)
-        rows.append(
-            f"| {label} | {_deg(wheel.steer)} ({_deg(wheel.steer_goal)}){flag} | {low:+.0f} … {high:+.0f} | "
-            f"{wheel.speed:+.2f} ({wheel.speed_goal:+.2f}) |"
-        )
-    return "\n".join(rows)
 
 
 class RoverGui:

@@ -1,0 +1,62 @@
+"""The rover's 3-D scene in viser: the URDF model, the mode's admissible ICRs, the ICRs, traces.
+
+Frames: the world frame is the backend's `odom` frame (REP-103, z up). Everything that belongs to
+the rover's kinematics (regions, ICRs, axle lines, wheel velocity arrows) is drawn in the rover's
+ground plane: the body frame moved down by the base height, so on a slope it lies on the slope.
+Units: metres and radians throughout.
+
+Scene nodes, built once and updated in place:
+    /ground/grid, /ground/terrain        ground reference and optional height field
+    /rover                               base_link pose (truth, else odometry); URDF below it
+    /regions/<mode>/...                  admissible ICR set of the current mode
+    /icr/commanded, /icr/projected       requested and achieved ICR, /icr/projection between them
+    /icr/axles                           each wheel's axle line, meeting at the ICR when steered
+    /icr/target, /icr/target_snapped     the ground point picked by a click and where it snaps
+    /wheels/velocity                     wheel contact velocity arrows
+    /traces/odometry, /traces/truth,     chunked polylines, cleared on `trace_epoch` changes
+    /traces/shadow                       (shadow: the shadow simulation's base_link track)
+    /shadow                              ghost of the shadow simulation's rover (only with one)
+
+The shadow simulation (`serve --backend rover --shadow-sim`) reports its pose in the backend
+status, state.backend["details"]["shadow"]["pose"] = [x, y, z, roll, pitch, yaw] or None.
+
+Click-to-drive: a click on the ground sets the picked ICR (one for all tabs, like the rover);
+"Hold to drive about the picked ICR" drives about it. Each tab gets its own "Click-to-drive:"
+line in the viewer's folder, added when viser registers it; a click that misses the ground is
+told to that tab.
+
+Modules: geometry (pure numpy/shapely: ground plane, click rays, polygon fills, fans, axle
+lines, the height-field mesh, a mode's drawable pieces), style (colours and sizes), traces
+(chunked polylines), joints (URDF joint frames in closed form), rover_scene (RoverScene, the
+nodes), panel (ScenePanel, the viewer's GUI folder and each tab's click-to-drive line).
+"""
+
+from .geometry import (
+    GroundFrame,
+    annular_sector,
+    axle_segments,
+    heightfield_mesh,
+    pick_icr,
+    ray_plane_intersection,
+    region_parts,
+    triangulate_polygon,
+    world_to_ground,
+)
+from .panel import PICK_READOUT_LABEL, ScenePanel, format_pick
+from .rover_scene import RoverScene
+
+__all__ = [
+    "PICK_READOUT_LABEL",
+    "GroundFrame",
+    "RoverScene",
+    "ScenePanel",
+    "annular_sector",
+    "axle_segments",
+    "format_pick",
+    "heightfield_mesh",
+    "pick_icr",
+    "ray_plane_intersection",
+    "region_parts",
+    "triangulate_polygon",
+    "world_to_ground",
+]
