@@ -16,6 +16,7 @@ WORKDIR /tmp/archimede-src
 COPY pyproject.toml README.md ./
 COPY kinematics ./kinematics
 COPY backend ./backend
+COPY description ./description
 COPY sim ./sim
 COPY rover_link ./rover_link
 COPY recording ./recording

@@ -26,6 +26,7 @@ import viser
 
 from backend.interface import Backend
 from backend.state import RoverState
+from description.robot import urdf_path
 from kinematics import RoverGeometry
 from recording import SessionRecorder
 
@@ -146,8 +147,6 @@ class Runtime:
             with contextlib.redirect_stdout(io.StringIO()):
                 self.viser, self.viser_secret = start_private_viser("Archimede rover")
             self.viser_port = self.viser.get_port()
-            from sim.description import urdf_path
-
             self.gui = RoverGui(
                 self.viser,
                 self.port,

@@ -44,7 +44,7 @@ ENV_PREFIX = "ARCHIMEDE_"
 
 #: What can be driven: the PyBullet simulation or the real rover through rover_link.
 BackendName = Literal["sim", "rover"]
-#: The Archimede wheel sets (sim.description has one URDF per set).
+#: The Archimede wheel sets (description.robot has one URDF per set).
 WheelSetName = Literal["low_grousers", "high_grousers"]
 #: The wheel set the paper's setups were run with; any other soil takes either.
 SETUP_WHEEL_SET = {"A": "low_grousers", "B": "high_grousers"}

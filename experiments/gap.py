@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from description.terrain import FlatTerrain
 from experiments import metrics
 from experiments.output import figure, save, write_csv, write_json
 from experiments.runs import WHEELS, RunSeries, compute_metrics
 from kinematics import Odometry
 from recording import RecordingData
-from sim.terrain import FlatTerrain
 from sim.world import DT, SimConfig, SimWorld
 
 

@@ -1,5 +1,5 @@
-"""The scene's pure geometry: click ray -> ground plane -> rover frame, polygon fills, axle lines,
-and the closed-form rotations the scene uses instead of viser.transforms on its hot path."""
+"""The scene's pure geometry: click ray -> ground plane -> rover frame, polygon fills, axle lines.
+(The closed-form rotations it uses are kinematics.rotations: tests/kinematics/test_rotations.py.)"""
 
 from __future__ import annotations
 
@@ -16,15 +16,15 @@ from app.scene import (
     GroundFrame,
     annular_sector,
     axle_segments,
-    body_up,
+    heightfield_mesh,
     pick_icr,
-    quat_from_rpy,
-    quat_multiply,
     ray_plane_intersection,
+    region_parts,
     triangulate_polygon,
     world_to_ground,
 )
-from kinematics import RoverGeometry, regions
+from app.scene.geometry import RegionMesh
+from kinematics import DRIVE_MODES, RoverGeometry, regions
 
 
 def _area(vertices: np.ndarray, faces: np.ndarray) -> float:
@@ -168,29 +168,39 @@ def test_without_an_icr_the_axles_are_short_stubs_through_each_wheel():
     assert segments[:, 1, 0] == pytest.approx(segments[:, 0, 0])  # straight wheels: axles along y
 
 
-_ANGLE = st.floats(-math.pi, math.pi, allow_nan=False)
+def test_a_height_field_mesh_has_a_vertex_per_sample_and_two_triangles_per_cell():
+    heights = np.arange(12.0).reshape(3, 4)  # rows along y, columns along x
+    vertices, faces = heightfield_mesh(heights, 0.5, centre=(1.0, -2.0))
+    assert vertices.shape == (12, 3) and faces.shape == (2 * 2 * 3, 3) and faces.dtype == np.uint32
+    assert vertices[:, 2] == pytest.approx(heights.ravel())
+    # Centred on `centre`; x runs along a row, y down the columns.
+    assert vertices[:, :2].mean(axis=0) == pytest.approx((1.0, -2.0))
+    assert vertices[1, :2] - vertices[0, :2] == pytest.approx((0.5, 0.0))
+    assert vertices[4, :2] - vertices[0, :2] == pytest.approx((0.0, 0.5))
+    assert _area(vertices * np.array([1.0, 1.0, 0.0]), faces) == pytest.approx(1.5 * 1.0)
 
 
-@settings(max_examples=200, deadline=None)
-@given(_ANGLE, st.floats(-1.5, 1.5), _ANGLE)
-def test_closed_form_rpy_quaternion_and_up_axis_match_viser_transforms(roll, pitch, yaw):
-    # Oracle: viser.transforms (exp maps composed as yaw * pitch * roll).
-    reference = vtf.SO3.from_rpy_radians(roll, pitch, yaw)
-    wxyz = np.array(quat_from_rpy(roll, pitch, yaw))
-    assert abs(float(np.dot(wxyz, reference.wxyz))) == pytest.approx(1.0, abs=1e-12)
-    assert np.linalg.norm(wxyz) == pytest.approx(1.0, abs=1e-12)
-    assert np.allclose(body_up(roll, pitch, yaw), reference.as_matrix()[:, 2], atol=1e-12)
+@pytest.mark.parametrize(
+    ("heights", "cell_size", "named"),
+    [
+        (np.zeros(4), 0.1, "heights must be"),
+        (np.zeros((1, 5)), 0.1, "heights must be"),
+        (np.array([[0.0, np.nan], [0.0, 0.0]]), 0.1, "heights must be"),
+        (np.zeros((2, 2)), 0.0, "cell_size must be"),
+        (np.zeros((2, 2)), math.inf, "cell_size must be"),
+    ],
+    ids=["one_dimensional", "one_row", "nan", "zero_cell", "infinite_cell"],
+)
+def test_a_height_field_that_is_not_a_finite_grid_is_refused(heights, cell_size, named):
+    with pytest.raises(ValueError, match=named):
+        heightfield_mesh(heights, cell_size)
 
 
-@settings(max_examples=100, deadline=None)
-@given(_ANGLE, _ANGLE, _ANGLE, _ANGLE)
-def test_quaternion_product_composes_rotations_like_so3(a_roll, a_yaw, b_pitch, b_yaw):
-    a = vtf.SO3.from_rpy_radians(a_roll, 0.3, a_yaw)
-    b = vtf.SO3.from_rpy_radians(0.2, b_pitch, b_yaw)
-    product = np.array(quat_multiply(tuple(a.wxyz), tuple(b.wxyz)))
-    assert np.allclose((a @ b).as_matrix(), vtf.SO3(product).as_matrix(), atol=1e-12)
-
-
-def test_level_rover_rotation_is_a_pure_yaw():
-    assert quat_from_rpy(0.0, 0.0, math.pi / 2) == pytest.approx((math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)))
-    assert body_up(0.0, 0.0, 1.2) == pytest.approx((0.0, 0.0, 1.0))
+@pytest.mark.parametrize("mode", list(DRIVE_MODES))
+def test_every_mode_has_region_pieces_with_unique_names_on_the_lifted_plane(mode):
+    parts = region_parts(mode, RoverGeometry.archimede())
+    assert parts
+    assert len({part.name for part in parts}) == len(parts)
+    for part in parts:
+        if isinstance(part, RegionMesh):
+            assert part.faces.shape[0] > 0 and np.all(part.vertices[:, 2] > 0.0)
