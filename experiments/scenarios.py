@@ -1,4 +1,5 @@
 """The paper's experiments in simulation (ROVER_MODEL.md section 8), as a Python API.
+Longer than 500 lines because the six experiments share one drive loop and read best together.
 
 Flat ground: the 20 deg crab line, the quarter circle of R = 1.5 m, the S-path of two 1.5 m
 arcs, the square driven with forward and lateral legs without turning. Incline: the uphill slip

@@ -115,12 +115,15 @@ def heading_admissible(heading: np.ndarray, intervals: np.ndarray) -> np.ndarray
     """(N,) bool: heading beta [rad] (mod pi) lies in one of the (H, 2) intervals.
 
     The line at beta lies in [lo, hi] (narrower than pi) iff sin(beta - lo) and sin(hi - beta)
-    have the same sign.
+    have the same sign. The band is widened by ANGLE_TOLERANCE on each side before that test, so
+    the tolerance is an angle for every band, also one of zero width (car-like: straight only),
+    where a tolerance on the product of the sines would admit headings up to its square root.
     """
     if intervals.shape[0] == 0:
         return np.zeros(heading.shape, dtype=bool)
-    product = np.sin(heading[:, None] - intervals[None, :, 0]) * np.sin(intervals[None, :, 1] - heading[:, None])
-    return np.any(product >= -ANGLE_TOLERANCE, axis=1)
+    after_low = np.sin(heading[:, None] - intervals[None, :, 0] + ANGLE_TOLERANCE)
+    before_high = np.sin(intervals[None, :, 1] + ANGLE_TOLERANCE - heading[:, None])
+    return np.any(after_low * before_high >= 0.0, axis=1)
 
 
 def _heading_band_names(intervals: list[tuple[float, float]]) -> list[str]:

@@ -108,7 +108,10 @@ def _contains(t: _Tables, x: float, y: float, known_admissible: bool) -> tuple[b
 
 def _heading_ok(t: _Tables, vx: float, vy: float) -> bool:
     beta = math.atan2(vy, vx)
-    return any(math.sin(beta - lo) * math.sin(hi - beta) >= -ANGLE_TOLERANCE for lo, hi in t.headings)
+    # The band widened by the angle tolerance, as sets.heading_admissible does.
+    return any(
+        math.sin(beta - lo + ANGLE_TOLERANCE) * math.sin(hi + ANGLE_TOLERANCE - beta) >= 0.0 for lo, hi in t.headings
+    )
 
 
 def _translation_region(vx: float, vy: float) -> int:

@@ -1,4 +1,6 @@
 """RoverScene: the rover's viser scene nodes, built once under named paths and updated in place.
+Longer than 500 lines because it is one node tree: every group of nodes (rover, regions, ICRs,
+traces, arrows, ground) shares the handles, the last-sent caches and the one atomic batch.
 
 update() runs at the scene rate, so it avoids work that does not change what a tab sees: poses
 and points are compared with what was last sent before they are assigned, joint frames are

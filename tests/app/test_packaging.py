@@ -101,6 +101,16 @@ def test_the_wheel_holds_the_page_and_every_file_it_loads(wheel):
     assert "frontend_assets/__init__.py" in names
 
 
+def test_the_wheel_ships_no_development_tools(wheel):
+    """The rosbridge emulator is test tooling (devtools/, run from a checkout): not in the wheel,
+    nor anything else of devtools or the tests."""
+    with zipfile.ZipFile(wheel) as archive:
+        names = archive.namelist()
+    assert any(name.startswith("rover_link/") for name in names)  # the product's link is there
+    shipped_tools = [n for n in names if n.startswith(("devtools/", "tests/")) or "emulator" in n.rsplit("/", 1)[-1]]
+    assert not shipped_tools, shipped_tools
+
+
 def test_the_installed_wheel_serves_the_page_from_its_own_files(wheel, tmp_path):
     target = tmp_path / "site"
     _pip("install", "--no-deps", "--no-index", "--target", str(target), str(wheel), cwd=tmp_path)

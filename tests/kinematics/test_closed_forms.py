@@ -127,6 +127,23 @@ def test_pure_yaw_in_symmetric_mode_becomes_a_forward_arc_at_minimum_radius():
     assert sol.twist[0][0] > 0, "a pure yaw request must not drive backwards"
 
 
+@pytest.mark.parametrize("heading", [2e-5, -1e-4, 3e-4])
+def test_car_like_translation_a_hair_off_straight_is_projected(heading):
+    """Car-like translates straight only: a heading of a fraction of a milliradian is not
+    admissible (the tolerance is 1e-7 rad, not its square root). The paper's projection makes
+    it straight; the twist projection's answer lies in the mode's set (a twist the solver
+    then takes unchanged)."""
+    speed = 0.02
+    command = [speed * math.cos(heading), speed * math.sin(heading), 0.0]
+    paper = solve("car_like", command)
+    assert not paper.admissible[0]
+    assert paper.twist[0][1] == 0.0 and paper.twist[0][2] == 0.0 and paper.twist[0][0] > 0.0
+    np.testing.assert_allclose(paper.steer[0], 0.0, atol=1e-12)
+    twist = solve("car_like", command, policy="twist")
+    assert not twist.admissible[0]
+    assert solve("car_like", twist.twist[0], policy="twist").admissible[0]
+
+
 def test_car_like_zero_speed_yaw_never_explodes():
     """The reference code turns vx = 0 into vx = 1e9 in car-like mode."""
     sol = solve("car_like", [0.0, 0.0, 1.0])

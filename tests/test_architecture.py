@@ -1,0 +1,56 @@
+"""The shape of the code base: import contracts and the size rule for product modules.
+
+The import contracts themselves live in pyproject.toml ([tool.importlinter]) and `make test` runs
+`lint-imports` before pytest; this test runs them too, so a contract broken by a change fails in
+the suite as well, with import-linter's report as the message.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+#: The packages the wheel ships (pyproject's [tool.setuptools.packages.find] include).
+PRODUCT = ("kinematics", "backend", "description", "sim", "rover_link", "recording", "experiments", "app", "bench")
+#: Lines a product module may have before it must say why it is longer.
+SIZE_LIMIT = 500
+REASON = "Longer than 500 lines because"
+
+
+def _product_modules() -> list[Path]:
+    return sorted(p for package in PRODUCT for p in (REPO / package).rglob("*.py"))
+
+
+def _page_modules() -> list[Path]:
+    return sorted((REPO / "frontend_assets").rglob("*.js"))
+
+
+def test_the_import_contracts_hold():
+    lint = Path(sys.executable).with_name("lint-imports")
+    done = subprocess.run([str(lint), "--config", str(REPO / "pyproject.toml")], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
+    assert "broken" in done.stdout and "0 broken" in done.stdout, done.stdout
+
+
+def test_the_product_packages_are_the_ones_checked():
+    """A new top-level package must join the contracts (and this list) to be shipped."""
+    shipped = {p.name for p in REPO.iterdir() if (p / "__init__.py").is_file()} - {"tests", "devtools", "frontend_assets"}
+    assert shipped == set(PRODUCT)
+
+
+@pytest.mark.parametrize("path", _product_modules() + _page_modules(), ids=lambda p: str(p.relative_to(REPO)))
+def test_a_long_module_states_why(path):
+    text = path.read_text()
+    lines = text.count("\n")
+    if lines <= SIZE_LIMIT:
+        return
+    if path.suffix == ".py":
+        head = (ast.get_docstring(ast.parse(text)) or "").split("\n\n")[0]
+    else:
+        head = text[:1500]
+    assert REASON in head, f"{lines} lines and no '{REASON} ...' at its top"
