@@ -18,7 +18,6 @@ Imports kinematics and backend only. Units: SI, radians; wheel order FL, FR, RL,
 from __future__ import annotations
 
 from .catalogue import MCAP_MAGIC, NAME_PATTERN, RecordingInfo, list_recordings, recording_info, recording_path
-from .encoders import quaternion_from_rpy
 from .errors import RecordingError
 from .reader import RecordingData, read_recording
 from .schemas import FORMAT, PROJECT_CHANNELS, STANDARD_CHANNELS, STATE_TOPICS, ros2_msgdef
@@ -36,7 +35,6 @@ __all__ = [
     "RecordingInfo",
     "SessionRecorder",
     "list_recordings",
-    "quaternion_from_rpy",
     "read_recording",
     "recording_info",
     "recording_path",

@@ -18,22 +18,10 @@ import numpy as np
 from backend.jsonable import finite, plain
 from backend.state import RoverState
 from kinematics import RoverGeometry, forward
+from kinematics.rotations import quat_from_rpy, to_xyzw
 
 from .cdr import encode_joint_state, encode_odometry, encode_pose_stamped, encode_tf, encode_twist_stamped
 from .schemas import BODY_FRAME, ODOMETRY_FRAME, STEER_JOINTS, WHEEL_JOINTS, WORLD_FRAME
-
-
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> dict:
-    """ZYX (REP-103) roll, pitch, yaw [rad] -> quaternion {x, y, z, w}."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return {
-        "x": sr * cp * cy - cr * sp * sy,
-        "y": cr * sp * cy + sr * cp * sy,
-        "z": cr * cp * sy - sr * sp * cy,
-        "w": cr * cp * cy + sr * sp * sy,
-    }
 
 
 def _twist_json(values) -> dict:
@@ -72,8 +60,7 @@ def _dumps(value: Any) -> bytes:
 
 def _pose7(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> tuple:
     """Position and quaternion (x, y, z, qx, qy, qz, qw) of a ZYX roll/pitch/yaw pose."""
-    q = quaternion_from_rpy(roll, pitch, yaw)
-    return (x, y, z, q["x"], q["y"], q["z"], q["w"])
+    return (x, y, z, *to_xyzw(quat_from_rpy(roll, pitch, yaw)))
 
 
 class StateEncoders:

@@ -17,6 +17,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from backend.interface import Pose3D
+from kinematics.rotations import from_xyzw, rpy_from_quat
 
 
 class MessageError(ValueError):
@@ -172,15 +173,14 @@ def stamp_of(msg: Any) -> float:
 
 
 def quaternion_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
-    """(x, y, z, w) -> roll, pitch, yaw [rad] (ZYX). Raises MessageError for a zero quaternion."""
-    norm = float(np.linalg.norm(q))
-    if norm < 1e-9:
-        raise MessageError(f"orientation quaternion has zero length: {q.tolist()}")
-    x, y, z, w = q / norm
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    """ROS order (x, y, z, w) -> roll, pitch, yaw [rad] (ZYX, kinematics.rotations).
+
+    Raises MessageError for a zero quaternion.
+    """
+    try:
+        return rpy_from_quat(from_xyzw(tuple(float(v) for v in q)))
+    except ValueError as error:
+        raise MessageError(f"orientation quaternion has zero length: {q.tolist()}") from error
 
 
 def parse_pose(msg: Any, path: str) -> Pose3D:

@@ -235,6 +235,39 @@ def test_standard_channels_decode_as_ros2_messages(tmp_path, make_state):
     assert np.all(np.abs(np.diff(stamps) - 10_000_000) <= 1)  # 10 ms apart [ns], to the nanosecond
 
 
+def _old_quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> tuple:
+    """Oracle: the recorder's own ZYX formula before it used kinematics.rotations, (x, y, z, w)."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+def test_pose_orientations_on_random_angles_are_the_old_formulas_to_the_bit(tmp_path, make_state):
+    from mcap_ros2.decoder import DecoderFactory
+
+    rng = np.random.default_rng(7)
+    angles = rng.uniform([-math.pi, -0.5 * math.pi, -math.pi], [math.pi, 0.5 * math.pi, math.pi], size=(40, 3))
+    base = make_state(0)
+    states = [
+        dataclasses.replace(base, time=base.time + 0.01 * k, truth_pose=(0.1 * k, 0.0, 0.12, *map(float, rpy)))
+        for k, rpy in enumerate(angles)
+    ]
+    path = _record(tmp_path, states)
+    with path.open("rb") as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        poses = [m for *_, m in reader.iter_decoded_messages(topics=["/archimede/pose/truth"])]
+    assert len(poses) == len(states)
+    for message, rpy in zip(poses, angles):
+        q = message.pose.orientation
+        assert (q.x, q.y, q.z, q.w) == _old_quaternion_from_rpy(*map(float, rpy))
+
+
 def test_project_channels_follow_their_json_schemas(tmp_path, make_state):
     import jsonschema
 

@@ -126,6 +126,22 @@ def test_quaternion_yaw_pitch_roll():
         quaternion_to_rpy(np.zeros(4))
 
 
+def _old_quaternion_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
+    """Oracle: the link's own formula before it used kinematics.rotations, (x, y, z, w) in."""
+    x, y, z, w = q / np.linalg.norm(q)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def test_quaternion_to_rpy_on_random_quaternions_matches_the_old_formula():
+    rng = np.random.default_rng(11)
+    for q in rng.normal(size=(500, 4)) * rng.uniform(0.01, 10.0, size=(500, 1)):
+        # The length is now taken with math rather than numpy: equal to a few ulp, not to the bit.
+        assert quaternion_to_rpy(q) == pytest.approx(_old_quaternion_to_rpy(q), rel=1e-12, abs=1e-12)
+
+
 def test_odometry_and_pose_stamped():
     pose = {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
     odom = {
