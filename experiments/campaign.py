@@ -52,7 +52,7 @@ import numpy as np
 from experiments.output import figure, save, write_csv, write_json, write_rows
 from experiments.runs import RunSeries, compute_metrics, series_columns
 from experiments.scenarios import SCENARIO_NAMES, run_scenario
-from kinematics import DRIVE_MODES
+from kinematics import check_mode
 from sim.sensors import SensorConfig
 from sim.soils import resolve_ground
 
@@ -148,8 +148,10 @@ def _check_semantics(spec: CampaignSpec) -> None:
         except ValueError as error:
             raise SpecError(f"soil {soil!r}: {error}") from None
     for mode in values.get("mode", []):
-        if mode not in DRIVE_MODES:
-            raise SpecError(f"unknown drive mode {mode!r}; expected one of {', '.join(DRIVE_MODES)}")
+        try:
+            check_mode(mode)
+        except ValueError as error:
+            raise SpecError(str(error)) from None
     for wheel_set in values.get("wheel_set", []):
         if wheel_set not in ("low_grousers", "high_grousers"):
             raise SpecError(f"wheel_set must be low_grousers or high_grousers, got {wheel_set!r}")

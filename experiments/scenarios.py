@@ -35,6 +35,7 @@ import numpy as np
 from experiments import metrics as figures
 from description.terrain import FlatTerrain, InclineTerrain, Terrain
 from kinematics import DRIVE_MODES, Odometry, RoverGeometry, integrate_se2, solve
+from kinematics import check_mode as check_drive_mode
 from kinematics.phases import ControllerConfig, PhaseController
 from sim.sensors import SensorConfig
 from sim.soils import resolve_ground
@@ -162,8 +163,10 @@ def path_modes(name: str, geometry: RoverGeometry | None = None, speed: float = 
 
 def check_mode(name: str, mode: str, geometry: RoverGeometry | None = None, speed: float = 0.2) -> str:
     """`mode` if path `name` can be driven in it as designed, else ValueError naming the modes that can."""
-    if mode not in DRIVE_MODES:
-        raise ValueError(f"mode must be one of {list(DRIVE_MODES)} (kinematics.DRIVE_MODES), got {mode!r}")
+    try:
+        check_drive_mode(mode)
+    except ValueError as error:
+        raise ValueError(f"mode must be one of kinematics.DRIVE_MODES: {error}") from None
     allowed = path_modes(name, geometry, speed)
     if mode not in allowed:
         raise ValueError(

@@ -42,7 +42,7 @@ from pathlib import Path
 
 from backend.interface import ArmRefused as InterfaceArmRefused
 from backend.interface import Backend, BackendStatus, LinkState, Telemetry, WheelCommand
-from kinematics import DRIVE_MODES
+from kinematics import check_mode
 from rover_link import messages
 from rover_link.config import RoverLinkConfig, load_config
 from rover_link.link import run_link
@@ -97,14 +97,13 @@ class RoverLinkBackend(Backend):
     def send(self, command: WheelCommand) -> None:
         if not isinstance(command, WheelCommand):
             raise TypeError(f"send() takes a WheelCommand, got {type(command).__name__}")
-        known = command.mode is None or command.mode in DRIVE_MODES or command.mode in self.config.mode_service.names
-        if not known:
-            with self._shared.lock:
-                self._shared.command = None  # an unknown mode means stop, not "keep the last one"
-            raise ValueError(
-                f"unknown drive mode {command.mode!r}; expected one of {sorted(DRIVE_MODES)} "
-                "or a key of mode_service.names in the rover config"
-            )
+        if command.mode is not None and command.mode not in self.config.mode_service.names:
+            try:
+                check_mode(command.mode)
+            except ValueError as error:
+                with self._shared.lock:
+                    self._shared.command = None  # an unknown mode means stop, not "keep the last one"
+                raise ValueError(f"{error}, or a key of mode_service.names in the rover config") from None
         with self._shared.lock:
             self._shared.command = command
 

@@ -28,7 +28,7 @@ from app.port import ControlPort
 from backend.interface import WHEEL_NAMES
 from backend.state import RoverState
 from description.terrain import HeightfieldTerrain
-from kinematics import DRIVE_MODES, RoverGeometry, solve
+from kinematics import RoverGeometry, check_mode, solve
 from kinematics.rotations import body_up, quat_from_rpy
 
 from .geometry import (
@@ -587,8 +587,10 @@ class RoverScene:
         if self._region_root is not None:
             self._region_root.remove()
             self._region_root = None
-        if mode not in DRIVE_MODES:
-            log.warning("no regions drawn for unknown drive mode %r", mode)
+        try:
+            check_mode(mode)
+        except ValueError as error:
+            log.warning("no regions drawn: %s", error)
             return
         root_name = f"/regions/{mode}"
         self._region_root = self._scene.add_frame(root_name, show_axes=False)
