@@ -32,7 +32,10 @@ from pydantic_settings import (
 )
 
 from app.guard import normalize_host, normalize_origin
+from description.robot import WHEEL_SETS
+from description.terrain import TERRAIN_KINDS
 from kinematics import DRIVE_MODES, POLICIES, ControllerConfig, check_mode, check_policy
+from sim.soils import GROUNDS, SETUPS
 
 #: Hard bounds on any twist the API accepts; the configured speed limits sit below these.
 API_MAX_LINEAR_SPEED = 1.0  # [m/s]
@@ -45,9 +48,12 @@ ENV_PREFIX = "ARCHIMEDE_"
 #: What can be driven: the PyBullet simulation or the real rover through rover_link.
 BackendName = Literal["sim", "rover"]
 #: The Archimede wheel sets (description.robot has one URDF per set).
-WheelSetName = Literal["low_grousers", "high_grousers"]
+WheelSetName = Literal[WHEEL_SETS]  # type: ignore[valid-type]
+#: The simulated terrains (description.terrain) and grounds: soils and the paper's setups (sim.soils).
+TerrainName = Literal[TERRAIN_KINDS]  # type: ignore[valid-type]
+GroundName = Literal[GROUNDS]  # type: ignore[valid-type]
 #: The wheel set the paper's setups were run with; any other soil takes either.
-SETUP_WHEEL_SET = {"A": "low_grousers", "B": "high_grousers"}
+SETUP_WHEEL_SET = {setup: wheel_set for setup, (_soil, wheel_set) in SETUPS.items()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -229,14 +235,14 @@ class RoverSettings(_Group):
 class SimSettings(_Group):
     """The simulated world (backend sim, or the shadow simulation)."""
 
-    terrain: Annotated[Literal["flat", "incline", "heightfield"], Flag("--terrain")] = Field(
+    terrain: Annotated[TerrainName, Flag("--terrain")] = Field(
         "flat", description="Simulated terrain, for backend sim"
     )
     slope_deg: Annotated[float, Flag("--slope")] = Field(
         0.0, ge=0.0, le=30.0, description="Incline slope [deg], for terrain incline"
     )
     slope_heading_deg: float = Field(0.0, ge=-180.0, le=180.0, description="Uphill direction [deg], CCW from +x")
-    soil: Annotated[Literal["hard", "A", "B", "tephra", "eac1a"], Flag("--soil")] = Field(
+    soil: Annotated[GroundName, Flag("--soil")] = Field(
         "hard",
         description="Simulated ground: hard, tephra, eac1a, or a setup of the paper: A is tephra with low "
         "grousers, B is EAC-1A with high grousers",

@@ -40,7 +40,9 @@ from kinematics.geometry import (
     RoverGeometry,
 )
 
-WHEEL_SETS = tuple(sorted(ARCHIMEDE_WHEEL_RADIUS))
+#: The Archimede wheel sets, setup A's first: the one list of their names, for the URDF files,
+#: the settings' and CLIs' choices and the checks (the keys of kinematics' wheel-radius table).
+WHEEL_SETS: tuple[str, ...] = tuple(ARCHIMEDE_WHEEL_RADIUS)
 
 #: Wheel width [m] (assumed; the paper gives diameters only).
 WHEEL_WIDTH = 0.060

@@ -195,6 +195,8 @@ class HeightfieldTerrain:
 
 
 Terrain = FlatTerrain | InclineTerrain | HeightfieldTerrain
+#: The terrain names make_terrain takes, in the order the settings and CLIs list them.
+TERRAIN_KINDS: tuple[str, ...] = tuple(t.kind for t in (FlatTerrain, InclineTerrain, HeightfieldTerrain))
 
 
 def make_terrain(kind: str, *, slope_deg: float = 0.0, heading_deg: float = 0.0, seed: int = 0) -> Terrain:
@@ -205,4 +207,4 @@ def make_terrain(kind: str, *, slope_deg: float = 0.0, heading_deg: float = 0.0,
         return InclineTerrain(slope=math.radians(slope_deg), heading=math.radians(heading_deg))
     if kind == "heightfield":
         return HeightfieldTerrain(seed=seed)
-    raise ValueError(f"terrain must be one of ['flat', 'incline', 'heightfield'], got {kind!r}")
+    raise ValueError(f"terrain must be one of {list(TERRAIN_KINDS)}, got {kind!r}")

@@ -49,12 +49,13 @@ from typing import Any
 
 import numpy as np
 
+from description.robot import WHEEL_SETS
 from experiments.output import figure, save, write_csv, write_json, write_rows
 from experiments.runs import RunSeries, compute_metrics, series_columns
 from experiments.scenarios import SCENARIO_NAMES, run_scenario
 from kinematics import check_mode
 from sim.sensors import SensorConfig
-from sim.soils import resolve_ground
+from sim.soils import GROUNDS, resolve_ground
 
 #: Where the example specs live (experiments/specs/*.toml, shipped with the package).
 SPECS_DIR = Path(__file__).parent / "specs"
@@ -67,9 +68,9 @@ PARAMETERS: dict[str, tuple[tuple[type, ...], str]] = {
     "slope_deg": ((int, float), "incline slope [deg]"),
     "heading_deg": ((int, float), "uphill direction [deg]"),
     "wheel_speed": ((int, float), "drive-wheel speed [rad/s]"),
-    "soil": ((str,), "hard, A, B, tephra, eac1a"),
+    "soil": ((str,), ", ".join(GROUNDS)),
     "mode": ((str,), "drive mode (kinematics.DRIVE_MODES)"),
-    "wheel_set": ((str,), "low_grousers or high_grousers"),
+    "wheel_set": ((str,), " or ".join(WHEEL_SETS)),
     "duration": ((int, float), "uphill driving time [s]"),
     "length_scale": ((int, float), "flat-path length factor [-]"),
     "solver_iterations": ((int,), "PyBullet solver iterations [-]"),
@@ -153,8 +154,8 @@ def _check_semantics(spec: CampaignSpec) -> None:
         except ValueError as error:
             raise SpecError(str(error)) from None
     for wheel_set in values.get("wheel_set", []):
-        if wheel_set not in ("low_grousers", "high_grousers"):
-            raise SpecError(f"wheel_set must be low_grousers or high_grousers, got {wheel_set!r}")
+        if wheel_set not in WHEEL_SETS:
+            raise SpecError(f"wheel_set must be {' or '.join(WHEEL_SETS)}, got {wheel_set!r}")
     accepted = _scenario_parameters()
     for name in ("mode", "wheel_set"):
         if name in values and name not in accepted:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from description.robot import WHEEL_SETS
 from description.terrain import FlatTerrain
 from experiments import metrics
 from experiments.output import figure, save, write_csv, write_json
@@ -73,7 +74,7 @@ def reality_gap(
     if len(real) < 2:
         raise ValueError(f"recording {data.path.name} has fewer than 2 usable ticks")
     if wheel_set is None:
-        wheel_set = data.meta.get("wheel_set") if data.meta.get("wheel_set") in ("low_grousers", "high_grousers") else None
+        wheel_set = data.meta.get("wheel_set") if data.meta.get("wheel_set") in WHEEL_SETS else None
     if real.truth_xy is not None:
         start = (float(real.truth_xy[0, 0]), float(real.truth_xy[0, 1]), float(real.truth_yaw[0]))
     else:

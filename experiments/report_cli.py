@@ -19,6 +19,7 @@ from experiments.gap import reality_gap, write_gap_report
 from experiments.report import write_report
 from experiments.runs import RunSeries
 from recording import RecordingError, read_recording
+from sim.soils import GROUNDS
 
 
 def _load_nominal(path: Path | None) -> np.ndarray | None:
@@ -44,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     rec.add_argument("--out", type=Path, default=Path("reports"))
     gap = sub.add_parser("gap", help="reality gap: replay the recording's commands into the simulation")
     gap.add_argument("path", type=Path)
-    gap.add_argument("--soil", default="hard", help="hard, A, B, tephra, eac1a")
+    gap.add_argument("--soil", default="hard", help=", ".join(GROUNDS))
     gap.add_argument("--out", type=Path, default=Path("reports"))
     args = parser.parse_args(argv)
     try:

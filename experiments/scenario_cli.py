@@ -27,6 +27,7 @@ from experiments.scenarios import (
     run_scenario,
     run_slip_sweep,
 )
+from description.robot import WHEEL_SETS
 from sim.sensors import SensorConfig
 
 NAMES = FLAT_PATHS + ("uphill", "slip", "all", "list")
@@ -56,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
         "default: each path's own",
     )
     parser.add_argument(
-        "--wheel-set", default=None, choices=("low_grousers", "high_grousers"),
+        "--wheel-set", default=None, choices=WHEEL_SETS,
         help="wheels for the soils that do not fix them (hard, tephra, eac1a); default: the soil's",
     )
     parser.add_argument("--noise", action="store_true", help="add encoder noise (steer 2 mrad, wheel 2 mrad)")

@@ -33,6 +33,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from experiments import metrics as figures
+from description.robot import WHEEL_SETS
 from description.terrain import FlatTerrain, InclineTerrain, Terrain
 from kinematics import DRIVE_MODES, Odometry, RoverGeometry, integrate_se2, solve
 from kinematics import check_mode as check_drive_mode
@@ -68,8 +69,6 @@ CRAB_HEADING = math.radians(20.0)
 
 FLAT_PATHS = ("crab_line", "quarter_circle", "s_path", "square")
 SCENARIO_NAMES = FLAT_PATHS + ("uphill",)
-#: The wheel sets a run may name (sim.soils.GROUSERS).
-WHEEL_SETS = ("low_grousers", "high_grousers")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -211,6 +211,15 @@ SETUPS: MappingProxyType[str, tuple[str, str]] = MappingProxyType(
 )
 
 
+#: Every name resolve_ground takes, in the order the settings and CLIs list them: the rigid ground,
+#: the paper's setups (a soil with its wheel set), then the bare soils, which take either wheel set.
+GROUNDS: tuple[str, ...] = (
+    *(name for name, soil in SOILS.items() if not soil.deformable),
+    *SETUPS,
+    *(name for name, soil in SOILS.items() if soil.deformable),
+)
+
+
 def resolve_ground(soil: str, wheel_set: str | None = None) -> tuple[Soil, str]:
     """Soil and wheel set for a soil or setup name.
 

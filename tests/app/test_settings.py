@@ -13,7 +13,10 @@ from pydantic import ValidationError
 from app import cli
 from app.settings import GROUP_OF, GROUPS, Settings, flag_of, nest
 from app.settings import fields as settings_fields
+from description.robot import WHEEL_SETS
+from description.terrain import TERRAIN_KINDS
 from kinematics import ControllerConfig
+from sim.soils import GROUNDS
 
 
 def serve_parser() -> argparse.ArgumentParser:
@@ -93,3 +96,10 @@ def test_the_serve_options_are_the_flagged_fields_with_their_choices():
     assert "0..30" in options["slope_deg"].help and "ARCHIMEDE_SLOPE_DEG" in options["slope_deg"].help
     assert options["allowed_hosts"].metavar == "HOST[:PORT]" and "repeatable" in options["allowed_hosts"].help
     assert "policy" not in options  # a setting without a Flag has no option
+
+
+def test_the_serve_choices_are_the_one_lists_of_wheel_sets_terrains_and_grounds_in_their_order():
+    options = {action.dest: action for action in serve_parser()._actions}
+    assert tuple(options["wheel_set"].choices) == WHEEL_SETS == ("low_grousers", "high_grousers")
+    assert tuple(options["terrain"].choices) == TERRAIN_KINDS == ("flat", "incline", "heightfield")
+    assert tuple(options["soil"].choices) == GROUNDS == ("hard", "A", "B", "tephra", "eac1a")
