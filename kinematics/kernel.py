@@ -131,8 +131,8 @@ def _heading_ok(t, vx, vy):
 
 @_jit
 def _evaluate(t, vx, vy, wz, known_admissible, icr):
-    """(admissible, region) of a twist; icr[0:2] receives its ICR (NaN if none). As
-    solve.evaluate_twists: a zero twist is admissible with region NONE."""
+    """(admissible, region) of a twist; icr[0:2] receives its ICR (NaN if none). A zero twist
+    is admissible with region NONE; a translation is tested on the mode's heading bands."""
     if abs(wz) > ZERO_YAW_RATE:
         x = -vy / wz
         y = vx / wz
@@ -156,7 +156,8 @@ def _evaluate(t, vx, vy, wz, known_admissible, icr):
 
 @_jit
 def _nearest_velocity(t, vx, vy):
-    """projection.nearest_heading: the velocity kept along the nearest admissible heading."""
+    """The velocity kept along the nearest admissible heading: as it is inside a band, else its
+    part along the nearest band end; no headings: zero."""
     count = int(t[_HEADINGS_N])
     if count == 0:
         return 0.0, 0.0
@@ -182,7 +183,7 @@ def _nearest_velocity(t, vx, vy):
 
 @_jit
 def _nearest_point(t, x, y, wz, scratch):
-    """Nearest point of the mode's finite set to (x, y), as projection.nearest_on_pieces: the
+    """Nearest point of the mode's finite set to (x, y) (policy "paper", see projection): the
     clamped foot on each boundary piece; ties (TIE_TOLERANCE) go to forward motion, then to
     the ICR ahead, then to the first piece. scratch: (K,) work space."""
     count = int(t[_PIECES_N])
@@ -211,8 +212,7 @@ def _nearest_point(t, x, y, wz, scratch):
 
 @_jit
 def _project_twist(t, vx, vy, wz):
-    """projection.project_twist for one command: the admissible twist nearest in
-    ||(vx, vy, L wz)||. Candidates are visited by kind (t = 0, t = length, t*), then by piece,
+    """Policy "twist" (see projection): the admissible twist nearest in ||(vx, vy, L wz)||. Candidates are visited by kind (t = 0, t = length, t*), then by piece,
     so exact ties between mirror-image pieces resolve the same way as before."""
     scale_l = t[_LENGTH_SCALE]
     cz = wz * scale_l

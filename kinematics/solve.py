@@ -8,13 +8,13 @@ import math
 
 import numpy as np
 
-from .geometry import RoverGeometry, default_geometry
 from . import kernel
+from .geometry import RoverGeometry, default_geometry
 from .inverse import ZERO_LINEAR_SPEED, ZERO_YAW_RATE
 from .kernel import POLICY_CODES
-from .modes import Region, get_mode
+from .modes import get_mode
 from .projection import check_policy
-from .sets import ModeSet, heading_admissible, mode_set
+from .sets import mode_set
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,30 +139,6 @@ def icr_of(twist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     icr = np.stack([-twist[:, 1] / wz, twist[:, 0] / wz], axis=1)
     icr[~turning] = np.nan
     return icr, is_zero, is_translation
-
-
-def _translation_region(twist: np.ndarray) -> np.ndarray:
-    heading = np.arctan2(twist[:, 1], twist[:, 0])
-    gap = np.abs(np.mod(heading + 0.5 * np.pi, np.pi) - 0.5 * np.pi)  # from straight, mod pi
-    return np.where(gap < 0.25 * np.pi, int(Region.CRAB), int(Region.SIDEWAYS))
-
-
-def evaluate_twists(twist: np.ndarray, sets: ModeSet, known_admissible: bool = False) -> tuple[np.ndarray, ...]:
-    """For (N, 3) twists: (admissible (N,) bool, region (N,) int, icr (N, 2), is_zero, is_translation).
-
-    A zero twist counts as admissible with region NONE.
-    """
-    icr, is_zero, is_translation = icr_of(twist)
-    ok = is_zero.copy()
-    region = np.full(twist.shape[0], int(Region.NONE))
-    finite = ~is_zero & ~is_translation
-    if np.any(finite):
-        ok[finite], region[finite] = sets.evaluate(icr[finite], known_admissible)
-    if np.any(is_translation):
-        moving = twist[is_translation]
-        ok[is_translation] = heading_admissible(np.arctan2(moving[:, 1], moving[:, 0]), sets.headings)
-        region[is_translation] = _translation_region(moving)
-    return ok, region, icr, is_zero, is_translation
 
 
 def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None, policy: str = "paper") -> Solution:
