@@ -10,8 +10,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
-from backend.interface import Backend, BackendStatus, Telemetry, WheelCommand
-from backend.jsonable import plain
+from backend.interface import Backend, BackendHealth, BackendStatus, ShadowReport, Telemetry, WheelCommand
 from kinematics import RoverGeometry
 
 from .settings import Settings
@@ -74,9 +73,9 @@ def make_rover_link(settings: Settings) -> Backend:
 class ShadowedBackend(Backend):
     """The real rover, with a simulation fed the same commands alongside it.
 
-    Telemetry, health and arming are the rover's; the shadow's pose and health appear in
-    status().details["shadow"], so the operator can compare where the model says the rover
-    should be. The shadow never gates motion.
+    Telemetry, health and arming are the rover's; the shadow's pose, health and soil appear in
+    status().shadow (a ShadowReport), so the operator can compare where the model says the rover
+    should be. The shadow never gates motion, so health() reads the rover alone.
     """
 
     def __init__(self, primary: Backend, shadow: Backend) -> None:
@@ -95,14 +94,18 @@ class ShadowedBackend(Backend):
     def latest(self) -> Telemetry | None:
         return self._primary.latest()
 
+    def health(self) -> BackendHealth:
+        h = self._primary.health()
+        # Built directly, not dataclasses.replace: this runs every control tick.
+        return BackendHealth(self.name, h.link, h.healthy, h.armed, h.requires_arming, h.message, h.telemetry_age, h.steering)
+
     def status(self) -> BackendStatus:
         status = self._primary.status()
         shadow_status = self._shadow.status()
         telemetry = self._shadow.latest()
-        pose = None if telemetry is None or telemetry.truth_pose is None else telemetry.truth_pose.as_array()
-        details = dict(status.details)
-        details["shadow"] = {"healthy": shadow_status.healthy, "message": shadow_status.message, "pose": plain(pose)}
-        return dataclasses.replace(status, name=self.name, details=details)
+        pose = None if telemetry is None else telemetry.truth_pose
+        shadow = ShadowReport(healthy=shadow_status.healthy, message=shadow_status.message, pose=pose, soil=shadow_status.soil)
+        return dataclasses.replace(status, name=self.name, shadow=shadow)
 
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         self._primary.reset(pose)

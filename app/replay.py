@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from backend.interface import TerrainInfo
+from backend.report import status_facts
 from backend.state import RoverState
 from recording import RecordingData, read_recording
 
@@ -153,12 +155,12 @@ class Replay:
         return t
 
     @property
-    def terrain(self) -> dict | None:
-        """The recorded backend's terrain description (sim.terrain describe(): {"kind": "flat" |
-        "incline" | "heightfield", ...}) for RoverScene.show_terrain; None when it reported none."""
+    def terrain(self) -> TerrainInfo | None:
+        """The recorded backend's terrain (the first a recorded status reports, backend.report's
+        status_facts) for RoverScene.show_terrain; None when it reported none."""
         for backend in self.data.backend:
-            terrain = (backend.get("details") or {}).get("terrain")
-            if isinstance(terrain, dict):
+            terrain = status_facts(backend).terrain
+            if terrain is not None:
                 return terrain
         return None
 

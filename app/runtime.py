@@ -192,15 +192,15 @@ class Runtime:
     def session_meta(self, note: str | None = None) -> dict:
         """What a recording's metadata says about this session (kind, backend, wheel set, soil)."""
         settings = self.settings
-        details = (self.control.snapshot().backend or {}).get("details") or {}
-        soil = details.get("soil")
-        if soil is None and isinstance(details.get("shadow"), dict):
-            soil = details["shadow"].get("soil")
+        status = self.backend.status() if self.backend is not None else None
+        soil = None if status is None else status.soil
+        if soil is None and status is not None and status.shadow is not None:
+            soil = status.shadow.soil  # a shadowed rover: the soil its simulation assumes
         meta = {
             "session": "shadow" if settings.rover.shadow_sim else settings.rover.backend,
             "backend": settings.rover.backend,
             "wheel_set": settings.rover.wheel_set,
-            "soil": soil if isinstance(soil, (str, type(None))) else str(soil),
+            "soil": soil,
         }
         if note:
             meta["note"] = note

@@ -4,7 +4,7 @@ Conventions: REP-103 body frame (x forward, y left, z up), wheel order FL, FR, R
 SI units and radians. Times are seconds. The app drives any backend through this
 interface alone and never asks which one it has.
 
-Threading: `send`, `latest`, `status`, `reset`, `stop`, `estop`, `release_estop`, `arm`,
+Threading: `send`, `latest`, `status`, `health`, `reset`, `stop`, `estop`, `release_estop`, `arm`,
 `disarm` may be called from any thread; a backend queues requests that touch hardware (or the
 physics client) and applies them in the loop that owns it.
 """
@@ -15,6 +15,7 @@ import abc
 import dataclasses
 import enum
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -93,6 +94,9 @@ class Pose3D:
     def as_array(self) -> np.ndarray:
         return np.array([self.x, self.y, self.z, self.roll, self.pitch, self.yaw])
 
+    def as_tuple(self) -> tuple[float, float, float, float, float, float]:
+        return (self.x, self.y, self.z, self.roll, self.pitch, self.yaw)
+
 
 @dataclasses.dataclass(frozen=True)
 class Telemetry:
@@ -144,8 +148,57 @@ class LinkState(str, enum.Enum):
 
 
 @dataclasses.dataclass(frozen=True)
-class BackendStatus:
-    """Health report. `healthy` False means the app must stop and say `message`."""
+class TerrainInfo:
+    """The ground a backend's rover is on, as plain data (backend sits below description, so it
+    cannot hold a description.terrain object; description.terrain fills this in from its own
+    describe() and rebuilds a terrain from it, see description.terrain.terrain_info).
+
+    kind: "flat" | "incline" | "heightfield" (description.terrain's kinds; others may appear and
+        are drawn as level ground). parameters: the rest of that terrain's describe(), in its
+        order, e.g. (("slope_deg", 10.0), ("heading_deg", 0.0)); names carry their units.
+    """
+
+    kind: str
+    parameters: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def from_description(cls, description: Mapping[str, Any]) -> "TerrainInfo":
+        """From a terrain's describe() dict ({"kind": ..., **parameters}); ValueError without a kind."""
+        kind = description.get("kind")
+        if not isinstance(kind, str):
+            raise ValueError(f"a terrain description needs a str kind, got {kind!r}")
+        return cls(kind, tuple((str(k), v) for k, v in description.items() if k != "kind"))
+
+    def get(self, name: str, default: Any = None) -> Any:
+        """One parameter by name (e.g. "slope_deg"), or default."""
+        return next((value for key, value in self.parameters if key == name), default)
+
+    def as_description(self) -> dict[str, Any]:
+        """The terrain's describe() dict again: {"kind": kind, **parameters}."""
+        return {"kind": self.kind, **dict(self.parameters)}
+
+
+@dataclasses.dataclass(frozen=True)
+class ShadowReport:
+    """The shadow simulation a shadowed backend runs beside the real rover (app.backends).
+
+    healthy / message: the shadow's own health (it never gates motion); pose: its base_link
+    pose in the world frame (Pose3D: x, y, z [m], roll, pitch, yaw [rad]) or None before its
+    first telemetry (a diverged simulation may report non-finite values; the published form
+    has null for them, and backend.report reads such a pose back as None); soil: the soil it
+    simulates, or None.
+    """
+
+    healthy: bool
+    message: str = ""
+    pose: Pose3D | None = None
+    soil: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class BackendHealth:
+    """What the control loop needs on every tick (Backend.health()). `healthy` False means the
+    app must stop and say `message`; telemetry_age [s] is the age of the newest telemetry."""
 
     name: str
     link: LinkState
@@ -155,7 +208,35 @@ class BackendStatus:
     message: str = ""
     telemetry_age: float | None = None
     steering: SteeringCommand = SteeringCommand.JOINT_GOALS
-    details: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class BackendStatus(BackendHealth):
+    """The full report (Backend.status()): the health plus the facts the app reads, typed, and
+    the operator's diagnostics.
+
+    terrain: the ground the rover is on, where the backend knows it (the simulation), else None.
+    soil: the simulated soil's name, else None. shadow: a shadowed backend's shadow simulation,
+        else None.
+    diagnostics: free-form counters and notes for the operator to read (sim step counters, link
+        counters, server statuses), shown in the API's backend.details. Display-only: the app
+        never parses it; anything it needs to read is a typed field above. Read-only: a backend
+        may hand the same mapping to several callers.
+    """
+
+    terrain: TerrainInfo | None = None
+    soil: str | None = None
+    shadow: ShadowReport | None = None
+    diagnostics: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_health(cls, health: BackendHealth, **facts: Any) -> "BackendStatus":
+        """A full status with `health`'s fields and the given facts (terrain=, soil=, shadow=,
+        diagnostics=)."""
+        return cls(
+            health.name, health.link, health.healthy, health.armed, health.requires_arming, health.message,
+            health.telemetry_age, health.steering, **facts,
+        )
 
 
 class Backend(abc.ABC):
@@ -177,7 +258,13 @@ class Backend(abc.ABC):
 
     @abc.abstractmethod
     def status(self) -> BackendStatus:
-        """Health and link state."""
+        """The full report: health, link state, typed facts and diagnostics (at the state
+        stream's rate; the control tick reads health())."""
+
+    def health(self) -> BackendHealth:
+        """Health and link state only, cheap enough for every control tick. Default: status()
+        (a BackendStatus is a BackendHealth); backends whose status builds diagnostics override it."""
+        return self.status()
 
     @abc.abstractmethod
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
+
+from backend.report import StatusFacts, status_facts
 
 
 class Phase(str, enum.Enum):
@@ -44,6 +47,8 @@ class RoverState:
     command: the operator's requested twist [vx m/s, vy m/s, wz rad/s] (after speed limits).
     twist: the achieved twist after projection, desaturation and the transition phase.
     truth_pose: (x, y, z, roll, pitch, yaw) world frame or None; odometry_pose: (x, y, yaw).
+    backend: the backend's status in its published form (backend.report), as the API shows it
+    and the recordings keep it; read its typed facts (terrain, soil, shadow) from backend_facts.
     """
 
     time: float
@@ -66,3 +71,8 @@ class RoverState:
     odometry_error: float | None  # |odometry - truth| in the plane [m], None without truth
     trace_epoch: int  # increments when the traces are cleared or the rover is reset
     message: str = ""  # what the operator must know: e-stop, fault reason, re-arm needed ("" when fine)
+
+    @functools.cached_property
+    def backend_facts(self) -> StatusFacts:
+        """The typed facts in `backend` (backend.report.status_facts), parsed once per state."""
+        return status_facts(self.backend)

@@ -3,7 +3,8 @@
 World frame: REP-103, z up; metres and radians. Each terrain is a frozen spec (picklable,
 comparable) that answers height / surface-normal queries analytically, so the simulator can
 place the rover on the ground without ray casts, and that describes itself as a plain dict
-(`describe()`, in a backend's status) from which the viewer draws the same ground. The
+(`describe()`; as backend.interface.TerrainInfo, `terrain_info()`, in a backend's status) from
+which the viewer draws the same ground (`heightfield_from_info()` rebuilds its heights). The
 simulator builds its PyBullet bodies from these specs (sim.terrain.build_terrain).
 """
 
@@ -14,6 +15,7 @@ import math
 
 import numpy as np
 
+from backend.interface import TerrainInfo
 from kinematics.rotations import Quaternion, quat_from_rpy
 
 #: Largest slope the inclined plane accepts [rad] (30 deg, the issue's range).
@@ -206,3 +208,13 @@ def make_terrain(kind: str, *, slope_deg: float = 0.0, heading_deg: float = 0.0,
     if kind == "heightfield":
         return HeightfieldTerrain(seed=seed)
     raise ValueError(f"terrain must be one of ['flat', 'incline', 'heightfield'], got {kind!r}")
+
+
+def terrain_info(terrain: Terrain) -> TerrainInfo:
+    """The terrain as a backend reports it (BackendStatus.terrain): its describe() as plain data."""
+    return TerrainInfo.from_description(terrain.describe())
+
+
+def heightfield_from_info(info: TerrainInfo) -> HeightfieldTerrain:
+    """The heightfield a TerrainInfo of kind "heightfield" describes (ValueError for other kinds)."""
+    return HeightfieldTerrain.from_description(info.as_description())

@@ -55,17 +55,6 @@ def _pose3_json(values) -> dict | None:
     return {k: finite(v) for k, v in zip(keys, values)}
 
 
-def _shadow_pose(backend: dict) -> tuple | None:
-    """The shadow simulation's (x, y, z, roll, pitch, yaw) from a shadowed backend's details."""
-    shadow = (backend.get("details") or {}).get("shadow")
-    if not isinstance(shadow, dict):
-        return None
-    pose = shadow.get("pose")
-    if pose is None or len(pose) != 6 or not all(isinstance(v, (int, float)) and v is not None for v in pose):
-        return None
-    return tuple(float(v) for v in pose)
-
-
 def _dumps(value: Any) -> bytes:
     return json.dumps(value, allow_nan=False, separators=(",", ":")).encode()
 
@@ -93,7 +82,8 @@ class StateEncoders:
             twist_estimate, residual = twist_estimate[0], residual[0]
         else:
             twist_estimate, residual = np.full(3, np.nan), np.full(4, np.nan)
-        shadow = _shadow_pose(state.backend)
+        shadow_report = state.backend_facts.shadow
+        shadow = None if shadow_report is None or shadow_report.pose is None else shadow_report.pose.as_tuple()
 
         icr_distance = None
         if state.icr is not None and state.icr_commanded is not None:

@@ -41,7 +41,7 @@ import time
 from pathlib import Path
 
 from backend.interface import ArmRefused as InterfaceArmRefused
-from backend.interface import Backend, BackendStatus, LinkState, Telemetry, WheelCommand
+from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, Telemetry, WheelCommand
 from kinematics import DRIVE_MODES
 from rover_link import messages
 from rover_link.config import RoverLinkConfig, load_config
@@ -112,9 +112,13 @@ class RoverLinkBackend(Backend):
         with self._shared.lock:
             return self._shared.telemetry
 
+    def health(self) -> BackendHealth:
+        """The link's health (rover_link.status), without the diagnostics."""
+        return self._status.health(self._shared)
+
     def status(self) -> BackendStatus:
-        """The link's health (rover_link.status); its details dict is shared between calls
-        until something in it changes, so read it, do not change it."""
+        """The link's health and diagnostics (rover_link.status); its diagnostics dict is shared
+        between calls until something in it changes, so read it, do not change it."""
         return self._status.build(self._shared)
 
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:

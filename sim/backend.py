@@ -39,7 +39,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from backend.interface import Backend, BackendStatus, LinkState, Telemetry, WheelCommand
+from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, TerrainInfo, Telemetry, WheelCommand
+from description.terrain import terrain_info
 from sim.world import DT, SimConfig, SimWorld
 
 log = logging.getLogger(__name__)
@@ -127,6 +128,8 @@ class SimBackend(Backend):
         self._rtf: float | None = None
         self._clamped = 0
         self._resets = 0
+        #: (config, its (terrain, soil, wheel set)): status() re-derives them only for a new config.
+        self._ground_cache: tuple[SimConfig, tuple[TerrainInfo, str, str]] | None = None
 
     # -- Backend interface ----------------------------------------------------------------------
     def start(self) -> None:
@@ -191,15 +194,20 @@ class SimBackend(Backend):
             if telemetry is not None and predicate(telemetry):
                 return telemetry
 
-    def status(self) -> BackendStatus:
+    def health(self) -> BackendHealth:
+        """Link state, health and telemetry age only: what the control loop reads every tick."""
         now = self._clock()
         with self._lock:
-            thread = self._thread
-            running = thread is not None and thread.is_alive()
-            fault = self._fault
-            age = None if self._published_at is None else now - self._published_at
-            details = {
-                **self.config.describe(),
+            return self._health_locked(now)
+
+    def status(self) -> BackendStatus:
+        """The health, the terrain and soil simulated, and the step counters as diagnostics."""
+        terrain, soil, wheel_set = self._ground_facts()
+        now = self._clock()
+        with self._lock:
+            health = self._health_locked(now)
+            diagnostics = {
+                "wheel_set": wheel_set,
                 "realtime": self.realtime,
                 "step": self._steps,  # since the last reset
                 "sim_time": self._sim_time,  # the telemetry clock
@@ -210,7 +218,13 @@ class SimBackend(Backend):
                 "clamped_commands": self._clamped,
                 "resets": self._resets,
             }
-            armed = self._armed
+        return BackendStatus.from_health(health, terrain=terrain, soil=soil, diagnostics=diagnostics)
+
+    def _health_locked(self, now: float) -> BackendHealth:
+        thread = self._thread
+        running = thread is not None and thread.is_alive()
+        fault = self._fault
+        age = None if self._published_at is None else now - self._published_at
         if fault is not None:
             link, healthy, message = LinkState.LOST, False, fault
         elif running and self._ready.is_set():
@@ -219,10 +233,19 @@ class SimBackend(Backend):
             link, healthy, message = LinkState.DISCONNECTED, False, "closed"
         else:
             link, healthy, message = LinkState.DISCONNECTED, False, "not started"
-        return BackendStatus(
-            name=self.name, link=link, healthy=healthy, armed=armed, requires_arming=False, message=message,
-            telemetry_age=age, details=details,
+        return BackendHealth(
+            name=self.name, link=link, healthy=healthy, armed=self._armed, requires_arming=False, message=message,
+            telemetry_age=age,
         )
+
+    def _ground_facts(self) -> tuple[TerrainInfo, str, str]:
+        """(terrain, soil name, wheel set) of self.config, worked out once per config."""
+        config = self.config
+        cached = self._ground_cache
+        if cached is None or cached[0] is not config:
+            soil, wheel_set = config.ground
+            cached = self._ground_cache = (config, (terrain_info(config.terrain), soil.name, wheel_set))
+        return cached[1]
 
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         """Queue a rebuild with the rover at pose (x [m], y [m], yaw [rad]) or the start pose, stopped.

@@ -10,7 +10,7 @@ awaited with a deadline (mailbox.py). The e-stop alone acts at once on the calle
 time.monotonic() [s] unless named otherwise.
 
 One tick (`_tick_once`), in order: apply the queued requests; take the operator inputs and the
-e-stop latch at one instant; reset or clear when asked; read telemetry and status and update the
+e-stop latch at one instant; reset or clear when asked; read telemetry and health and update the
 estimate (estimator.py); hold the safe state on an e-stop or a fault, else step the controller
 on the target the safety gate admits; send under the send lock; publish (publishing.py).
 - watchdog: a drive request lives `duration` seconds (default the watchdog period); after that
@@ -19,8 +19,10 @@ on the target the safety gate admits; send under the send lock; publish (publish
 
 Commands: WheelCommand.mode is the mode the goals were solved in (PhaseController.goal_mode), not
 the one asked for: the old mode while decelerating before a switch. A backend whose rover steers
-itself from the twist (BackendStatus.steering is BODY_TWIST) gets re-steers at creep speed
-(settings.control.creep_speed) instead of zeros; the loop reads that from the status every tick.
+itself from the twist (BackendHealth.steering is BODY_TWIST) gets re-steers at creep speed
+(settings.control.creep_speed) instead of zeros; the loop reads that from backend.health() every
+tick. The full backend.status() (terrain, soil, shadow, diagnostics) is read only when a
+RoverState is built (publishing.py): at the rate the state stream and the tick hooks ask.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ import numpy as np
 from app.lease import Lease
 from app.settings import Settings
 from backend.state import Phase, RoverState
-from backend.interface import Backend, BackendStatus, SteeringCommand, WheelCommand
+from backend.interface import Backend, BackendHealth, SteeringCommand, WheelCommand
 from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, get_mode
 
 from .diagnostics import Diagnostics
@@ -85,13 +87,13 @@ class ControlLoop:
         self._controller = PhaseController(geometry, settings.control.mode, settings.control.controller_config(), policy=settings.control.policy)
         self._out: ControlOutput = self._controller.output()  # this tick's goals
         self._estimator = Estimator(geometry, self._period, self._t0, settings.traces.trace_capacity, settings.traces.trace_rate_hz)
-        self._status: BackendStatus | None = None
+        self._health: BackendHealth | None = None
         self._phase = Phase.FAULT
         self._message = "waiting for telemetry"
         self._mode_generation_seen = 0
         self._request_seq_seen = 0
 
-        self._publisher = Publisher(geometry, self._t0)
+        self._publisher = Publisher(geometry, self._t0, backend.status)
         self._diagnostics = Diagnostics(settings.control.control_rate_hz, self._period)
         self._publish(self._t0)
 
@@ -363,14 +365,15 @@ class ControlLoop:
             self._estimator.clear_traces()
 
         telemetry = self._backend.latest()
-        status = self._backend.status()
-        self._status = status
+        # Only what this tick needs: the full status (diagnostics) is read when a state is built.
+        health = self._backend.health()
+        self._health = health
         controller = self._controller
         if self._estimator.measure(telemetry, now):
             controller.reset(self._estimator.steer)  # hold the steering where the rover has it
-        fault = fault_reason(telemetry, status, now, self._settings.control.telemetry_timeout_s)
+        fault = fault_reason(telemetry, health, now, self._settings.control.telemetry_timeout_s)
 
-        twist_steered = status.steering is SteeringCommand.BODY_TWIST
+        twist_steered = health.steering is SteeringCommand.BODY_TWIST
         if twist_steered != controller.twist_steered:
             controller.set_twist_steered(twist_steered)  # re-steer at creep speed, not at zero
         if inputs.mode_generation != self._mode_generation_seen:
@@ -384,7 +387,7 @@ class ControlLoop:
         elif fault is not None:
             self._hold_stopped(Phase.FAULT, fault)
         else:
-            target, self._message = self._gate.admit(self._inputs.target, inputs.fresh, status)
+            target, self._message = self._gate.admit(self._inputs.target, inputs.fresh, health)
             self._out = controller.update(target, self._estimator.steer, self._estimator.rate, now, self._period)
             self._phase = _PHASES[self._out.phase]
 
@@ -438,7 +441,7 @@ class ControlLoop:
             policy=policy,
             phase=self._phase,
             estop=estop,
-            status=self._status,
+            health=self._health,
             message=self._message,
             lease=self._lease.holder(now),
         )

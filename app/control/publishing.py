@@ -1,7 +1,8 @@
 """What the control loop publishes: a copy of each tick's outputs in preallocated arrays, the
 RoverState built from that copy on demand (at most once per tick, the same object for snapshot()
 and every tick hook), the tick hooks (e.g. the session recorder) and the listeners told of a new
-drive request.
+drive request. The tick hands over the backend's health; the full status (its details) is read
+from the backend only when a RoverState is built, so at the rate the states are asked for.
 
 Units as in backend.state.RoverState: twists [vx m/s, vy m/s, wz rad/s], steer [rad], wheel speeds
 [rad/s], wheel angles [rad], positions [m]; time [s] since the loop started. Wheel order FL, FR,
@@ -17,7 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from backend.interface import WHEEL_NAMES, BackendStatus
+from backend.interface import WHEEL_NAMES, BackendHealth, BackendStatus
+from backend.report import published_status
 from kinematics import ControlOutput, RoverGeometry
 
 from backend.state import Phase, RoverState, WheelState
@@ -32,12 +34,14 @@ TickHook = tuple[Callable[[RoverState], object], Callable[[], bool] | None]
 class Publisher:
     """The loop thread publishes once per tick; snapshot() may be called from any thread.
 
-    t0 [s]: the loop's start on its clock; published times count from it.
+    t0 [s]: the loop's start on its clock; published times count from it. full_status: the
+    backend's status() (any thread may call it), read once per built RoverState.
     """
 
-    def __init__(self, geometry: RoverGeometry, t0: float) -> None:
+    def __init__(self, geometry: RoverGeometry, t0: float, full_status: Callable[[], BackendStatus]) -> None:
         self._steer_limits = geometry.steer_limits
         self._t0 = t0
+        self._full_status = full_status
         self._lock = threading.Lock()  # guards the published copies and the cache
         self._tick = 0  # publications so far (_lock)
         self._pub: dict = {
@@ -69,7 +73,7 @@ class Publisher:
         policy: str,
         phase: Phase,
         estop: bool,
-        status: BackendStatus | None,
+        health: BackendHealth | None,
         message: str,
         lease: str | None,
     ) -> None:
@@ -99,7 +103,7 @@ class Publisher:
             pub["has_truth"] = estimator.has_truth
             pub["odometry_pose"] = estimator.pose
             pub["rover_odometry"] = estimator.rover_odometry
-            pub["status"] = status
+            pub["health"] = health
             pub["telemetry_age"] = estimator.telemetry_age
             pub["distance"] = estimator.distance
             pub["epoch"] = estimator.trace_epoch
@@ -110,13 +114,29 @@ class Publisher:
     def snapshot(self) -> RoverState:
         """The latest published state (the same object until the next publication)."""
         with self._lock:
+            if self._cache_tick == self._tick and self._cache_state is not None:
+                return self._cache_state
+            started = self._pub.get("health") is not None
+        # Outside our lock: status() takes the backend's own lock, and the loop must not wait on it.
+        status = self._read_status() if started else None
+        with self._lock:
             if self._cache_tick != self._tick or self._cache_state is None:
-                self._cache_state = self._build_state()
+                self._cache_state = self._build_state(status)
                 self._cache_tick = self._tick
             return self._cache_state
 
-    def _build_state(self) -> RoverState:
-        """A RoverState from the published copies (caller holds _lock)."""
+    def _read_status(self) -> BackendStatus | None:
+        """The backend's full status, or None (empty details) when it raises: the details are
+        for display, and the tick's health (read apart) still says whether the rover may move."""
+        try:
+            return self._full_status()
+        except Exception:
+            log.exception("backend status() failed; the state shows no details")
+            return None
+
+    def _build_state(self, status: BackendStatus | None) -> RoverState:
+        """A RoverState from the published copies and the backend's full `status` (its
+        details; None before the first tick). Caller holds _lock."""
         pub = self._pub
         limits = self._steer_limits
         wheels = tuple(
@@ -135,7 +155,6 @@ class Publisher:
         truth = tuple(float(v) for v in pub["truth"]) if pub["has_truth"] else None
         odometry = pub["odometry_pose"]
         error = math.hypot(odometry[0] - truth[0], odometry[1] - truth[1]) if truth is not None else None
-        status: BackendStatus | None = pub["status"]
         return RoverState(
             time=pub["time"],
             mode=pub["mode"],
@@ -152,7 +171,7 @@ class Publisher:
             odometry_pose=odometry,
             rover_odometry_pose=pub["rover_odometry"],
             wheels=wheels,
-            backend=_status_dict(status, pub["telemetry_age"]),
+            backend=published_status(pub["health"], status, pub["telemetry_age"]),
             distance_travelled=pub["distance"],
             odometry_error=error,
             trace_epoch=pub["epoch"],
@@ -221,21 +240,3 @@ def _point(values: np.ndarray) -> tuple[float, float] | None:
     if not (math.isfinite(values[0]) and math.isfinite(values[1])):
         return None
     return (float(values[0]), float(values[1]))
-
-
-def _status_dict(status: BackendStatus | None, telemetry_age: float | None) -> dict:
-    """The backend status as published; telemetry_age [s] stands in when the status has none."""
-    if status is None:
-        return {"name": "none", "link": "DISCONNECTED", "healthy": False, "armed": False,
-                "requires_arming": False, "message": "not started", "telemetry_age": None, "details": {}}
-    age = status.telemetry_age if status.telemetry_age is not None else telemetry_age
-    return {
-        "name": status.name,
-        "link": status.link.value,
-        "healthy": status.healthy,
-        "armed": status.armed,
-        "requires_arming": status.requires_arming,
-        "message": status.message,
-        "telemetry_age": age,
-        "details": dict(status.details),
-    }

@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from backend.interface import ArmRefused, Backend, BackendStatus, Telemetry, WheelCommand
+from backend.interface import ArmRefused, Backend, BackendHealth, Telemetry, WheelCommand
 from kinematics import ControlOutput, PhaseController
 
 from .estimator import finite_joints
@@ -38,7 +38,7 @@ class EStopLatched(RuntimeError):
     """Motion was asked for while the e-stop is latched."""
 
 
-def fault_reason(telemetry: Telemetry | None, status: BackendStatus, now: float, timeout_s: float) -> str | None:
+def fault_reason(telemetry: Telemetry | None, status: BackendHealth, now: float, timeout_s: float) -> str | None:
     """Why the rover must stop this tick, or None when the backend and its telemetry are fine.
 
     now [s]: the tick's time on the clock telemetry.received uses; timeout_s [s]: the oldest
@@ -169,7 +169,7 @@ class SafetyGate:
         self.inhibit = True
         return controller.output()
 
-    def admit(self, target: np.ndarray, fresh: bool, status: BackendStatus) -> tuple[np.ndarray, str]:
+    def admit(self, target: np.ndarray, fresh: bool, status: BackendHealth) -> tuple[np.ndarray, str]:
         """On a tick with no e-stop and no fault: the twist the controller may follow (`target`
         [vx m/s, vy m/s, wz rad/s] or zero) and what the operator must be told ("" when fine).
 

@@ -110,10 +110,10 @@ def format_shadow(state: RoverState, max_gap: float, max_heading_gap: float) -> 
     max_gap [m] and max_heading_gap [rad] (absolute): the largest gaps since the traces were
     last cleared or the rover reset (a reset puts the simulation back with the rover).
     """
-    report = shadow_report(state) or {}
+    report = shadow_report(state)
     health = ""
-    if not report.get("healthy", True):
-        health = f"  \n**Shadow simulation UNHEALTHY:** {report.get('message') or 'no reason given'}"
+    if report is not None and not report.healthy:
+        health = f"  \n**Shadow simulation UNHEALTHY:** {report.message or 'no reason given'}"
     shadow = shadow_pose(state)
     if shadow is None:
         return "Shadow simulation: no pose yet" + health

@@ -1,18 +1,17 @@
-"""The shadow simulation as a shadowed backend reports it in RoverState.backend["details"]
-["shadow"], and how far the rover is from it. Poses: x, y, z [m], roll, pitch, yaw [rad]."""
+"""The shadow simulation as a shadowed backend reports it (RoverState.backend_facts.shadow), and
+how far the rover is from it. Poses: x, y, z [m], roll, pitch, yaw [rad]."""
 
 from __future__ import annotations
 
 import math
 
+from backend.interface import ShadowReport
 from backend.state import RoverState
 
 
-def shadow_report(state: RoverState) -> dict | None:
-    """The shadow simulation's report in a shadowed backend's status details, or None."""
-    details = state.backend.get("details") if isinstance(state.backend, dict) else None
-    report = details.get("shadow") if isinstance(details, dict) else None
-    return report if isinstance(report, dict) else None
+def shadow_report(state: RoverState) -> ShadowReport | None:
+    """The shadow simulation's report in a shadowed backend's status, or None."""
+    return state.backend_facts.shadow
 
 
 def has_shadow(state: RoverState) -> bool:
@@ -23,16 +22,13 @@ def has_shadow(state: RoverState) -> bool:
 def shadow_pose(state: RoverState) -> tuple[float, float, float, float, float, float] | None:
     """The shadow simulation's base_link pose (x, y, z [m], roll, pitch, yaw [rad]), or None.
 
-    A shadowed backend reports it as state.backend["details"]["shadow"]["pose"]: six numbers,
-    or None (no telemetry yet); non-finite values arrive as None and count as no pose.
+    None without a shadow, before its first telemetry, and when a value is not finite
+    (backend.report reads the published pose).
     """
     report = shadow_report(state)
-    pose = None if report is None else report.get("pose")
-    if not isinstance(pose, (list, tuple)) or len(pose) != 6:
+    if report is None or report.pose is None:
         return None
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pose):
-        return None
-    return tuple(float(v) for v in pose)
+    return report.pose.as_tuple()
 
 
 def rover_reference(state: RoverState) -> tuple[str, float, float, float]:

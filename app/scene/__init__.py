@@ -18,7 +18,7 @@ Scene nodes, built once and updated in place:
     /shadow                              ghost of the shadow simulation's rover (only with one)
 
 The shadow simulation (`serve --backend rover --shadow-sim`) reports its pose in the backend
-status, state.backend["details"]["shadow"]["pose"] = [x, y, z, roll, pitch, yaw] or None.
+status: state.backend_facts.shadow.pose, a Pose3D (x, y, z [m], roll, pitch, yaw [rad]) or None.
 
 Click-to-drive: a click on the ground sets the picked ICR (one for all tabs, like the rover);
 "Hold to drive about the picked ICR" drives about it. Each tab gets its own "Click-to-drive:"

@@ -25,9 +25,9 @@ from viser.extras import ViserUrdf
 
 from app.gui.shadow import shadow_pose
 from app.port import ControlPort
-from backend.interface import WHEEL_NAMES
+from backend.interface import WHEEL_NAMES, TerrainInfo
 from backend.state import RoverState
-from description.terrain import HeightfieldTerrain
+from description.terrain import heightfield_from_info
 from kinematics import DRIVE_MODES, RoverGeometry, solve
 from kinematics.rotations import body_up, quat_from_rpy
 
@@ -154,7 +154,7 @@ class RoverScene:
             shadow_opacity=0.15,
         )
         self.terrain: viser.MeshHandle | None = None
-        self._terrain_description: dict | None = None
+        self._terrain_description: TerrainInfo | None = None
 
         # The rover: a frame at base_link, the URDF's links below it.
         self.rover_frame = scene.add_frame("/rover", show_axes=False)
@@ -314,24 +314,24 @@ class RoverScene:
         )
         self.grid.visible = False  # a level grid would cut through the bumps
 
-    def show_terrain(self, description: dict | None) -> None:
-        """Draw the ground a backend describes (its status details["terrain"], description.terrain's
-        describe()): "flat" (the level grid), "incline" (the grid tilted to the slope) or
-        "heightfield" (a mesh rebuilt from the same seeded spec). Unknown kinds keep the level grid."""
-        kind = (description or {}).get("kind", "flat")
+    def show_terrain(self, terrain: TerrainInfo | None) -> None:
+        """Draw the ground a backend describes (its status's terrain, RoverState.backend_facts):
+        "flat" (the level grid), "incline" (the grid tilted to the slope) or "heightfield" (a mesh
+        rebuilt from the same seeded spec). None and unknown kinds keep the level grid."""
+        kind = "flat" if terrain is None else terrain.kind
         if self.terrain is not None:
             self.terrain.remove()
             self.terrain = None
         self.grid.visible = True
         self.grid.wxyz = (1.0, 0.0, 0.0, 0.0)
         if kind == "incline":
-            slope = math.radians(float(description.get("slope_deg", 0.0)))
-            heading = math.radians(float(description.get("heading_deg", 0.0)))
+            slope = math.radians(float(terrain.get("slope_deg", 0.0)))
+            heading = math.radians(float(terrain.get("heading_deg", 0.0)))
             # Rising towards `heading`: turn about the horizontal axis perpendicular to it.
             axis = np.array([-math.sin(heading), math.cos(heading), 0.0])
             self.grid.wxyz = vtf.SO3.exp(-slope * axis).wxyz
         elif kind == "heightfield":
-            spec = HeightfieldTerrain.from_description(description)
+            spec = heightfield_from_info(terrain)
             stride = max(1, math.ceil(spec.size / TERRAIN_MAX_POINTS))
             # The terrain indexes heights [ix, iy]; set_terrain wants rows along y.
             self.set_terrain(spec.heights()[::stride, ::stride].T, spec.spacing * stride)
@@ -350,9 +350,7 @@ class RoverScene:
             mode_changed = state.mode != self._mode
             self._mode = state.mode
             target = None if self._target_icr is None else self._target_icr.copy()
-        details = state.backend.get("details") if isinstance(state.backend, dict) else None
-        details = details if isinstance(details, dict) else {}
-        terrain = details.get("terrain")
+        terrain = state.backend_facts.terrain
         if terrain != self._terrain_description:
             self._terrain_description = terrain
             self.show_terrain(terrain)

@@ -3,7 +3,8 @@ trace and ghost rover, the divergence readout, and the whole path end to end aga
 project's rosbridge emulator (the real rover is the one thing tests stand in for).
 
 Scene and panel tests use synthetic RoverStates that carry a shadow pose where a shadowed
-backend puts it: state.backend["details"]["shadow"]["pose"] = [x, y, z, roll, pitch, yaw].
+backend publishes it: state.backend["details"]["shadow"]["pose"] = [x, y, z, roll, pitch, yaw]
+(backend.report reads it back as state.backend_facts.shadow).
 """
 
 from __future__ import annotations

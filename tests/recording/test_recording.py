@@ -315,5 +315,6 @@ def test_real_control_loop_session_round_trips(real_session):
     assert np.median(data.residual[driving]) < 0.01
     # A replay shows the ground the session was driven on.
     from app.replay import Replay
+    from backend.interface import TerrainInfo
 
-    assert Replay(data).terrain == {"kind": "flat"}
+    assert Replay(data).terrain == TerrainInfo("flat")

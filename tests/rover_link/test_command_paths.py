@@ -155,7 +155,7 @@ def test_in_place_zero_twists_keep_the_in_place_angles(emulator, make_backend, k
     with kit.Driver(backend, twist=(0.0, 0.0, 0.03), mode="in_place") as driver:
         kit.wait_until(lambda: steered(backend.latest(), goal, 1e-9), what="in-place angles")
         driver.set(np.zeros(3))
-        kit.wait_until(lambda: backend.status().details["zeros_sent"] >= 10, what="ten zero twists")
+        kit.wait_until(lambda: backend.status().diagnostics["zeros_sent"] >= 10, what="ten zero twists")
         kit.wait_telemetry(emulator, 5)
     assert steered(backend.latest(), goal, 1e-9)
 
@@ -240,7 +240,7 @@ def test_servo_path_resteers_on_the_spot_then_drives_the_arc_with_the_apps_goals
     assert emulator.commands() == [] and emulator.received("call_service") == []  # no twist, no mode service
     sent = [servo_goals_of(r.msg) for r in emulator.servo_commands()]
     assert any(np.allclose(s, steer) and np.allclose(w, speed) for s, w in sent)  # motor order undone exactly
-    assert backend.status().details["mode_confirmed"] is None
+    assert backend.status().diagnostics["mode_confirmed"] is None
 
 
 def test_servo_path_holds_the_measured_steering_whenever_it_refuses_motion(make_emulator, make_backend, kit):
@@ -252,10 +252,10 @@ def test_servo_path_holds_the_measured_steering_whenever_it_refuses_motion(make_
         kit.wait_until(lambda: steered(backend.latest(), crab.steer[0], 1e-9) and emulator.rover().moving, what="crab")
         crabbing_at = time.monotonic()
     # The command stops coming: refused as too old, zero speeds, steering held where it is.
-    kit.wait_until(lambda: "s old >" in (backend.status().details["refusal"] or ""), what="the stale refusal")
+    kit.wait_until(lambda: "s old >" in (backend.status().diagnostics["refusal"] or ""), what="the stale refusal")
     kit.wait_rover_stopped(emulator)
     backend.send(WheelCommand(crab.steer[0], crab.wheel_speed[0], crab.twist[0], "parallel", math.nan))
-    kit.wait_until(lambda: backend.status().details["refusal"] == "non-finite command", what="the non-finite refusal")
+    kit.wait_until(lambda: backend.status().diagnostics["refusal"] == "non-finite command", what="the non-finite refusal")
     backend.estop()
     kit.wait_until(lambda: emulator.rover().estopped, what="the rover's e-stop")
     kit.wait_telemetry(emulator, 3)
@@ -271,12 +271,12 @@ def test_servo_path_holds_the_measured_steering_whenever_it_refuses_motion(make_
 def test_servo_path_refuses_to_drive_while_the_onboard_node_publishes(emulator, make_backend, kit):
     backend = make_backend(emulator, **SERVOS)  # the emulator's onboard node runs
     kit.wait_link(backend, LinkState.CONNECTED)  # the telemetry is fine ...
-    kit.wait_until(lambda: backend.status().details["servo_conflict"], what="the conflict")
+    kit.wait_until(lambda: backend.status().diagnostics["servo_conflict"], what="the conflict")
     status = backend.status()  # ... but someone else commands the servos
     assert not status.healthy and "stop the onboard kinematics node" in status.message
     with pytest.raises(ArmRefused, match="another node publishes servo goals"):
         backend.arm()
-    assert backend.status().details["servo_goals_from_others"] > 0
+    assert backend.status().diagnostics["servo_goals_from_others"] > 0
 
 
 def test_joint_path_sends_per_joint_goals_in_the_rovers_convention_and_no_twist(emulator, make_backend, kit):

@@ -55,7 +55,7 @@ def test_armed_twist_reaches_the_rover_after_the_mode_is_confirmed(emulator, mak
     assert first_motion.delivered > calls[0].delivered  # zeros until the rover confirmed the mode
     assert np.allclose(kit.twist_of(first_motion.msg), (0.2, 0.0, 0.1))
     assert emulator.rover().mode == "symmetric_ackermann"
-    assert backend.status().details["mode_confirmed"] == "symmetric_ackermann"
+    assert backend.status().diagnostics["mode_confirmed"] == "symmetric_ackermann"
 
 
 def test_each_mode_change_calls_the_service_with_the_rovers_name(emulator, make_backend, kit):
@@ -73,7 +73,7 @@ def test_refused_mode_keeps_zeros_and_says_why(emulator, make_backend, kit):
     backend = make_backend(emulator, mode_service={"names": {"general_ackermann": "warp_drive"}})
     kit.connect_and_arm(backend)
     with kit.Driver(backend):
-        kit.wait_until(lambda: backend.status().details["mode_error"], what="a mode error")
+        kit.wait_until(lambda: backend.status().diagnostics["mode_error"], what="a mode error")
         kit.wait_telemetry(emulator, 5)
     status = backend.status()
     assert not status.healthy and "warp_drive" in status.message
@@ -86,15 +86,15 @@ def test_old_non_finite_and_pre_arming_commands_send_zeros(emulator, make_backen
     backend.send(command((0.3, 0.0, 0.0)))  # made before arming: must never move the rover
     backend.arm()
     armed_at = time.monotonic()
-    kit.wait_until(lambda: "older than the arming" in (backend.status().details["refusal"] or ""), what="pre-arming")
+    kit.wait_until(lambda: "older than the arming" in (backend.status().diagnostics["refusal"] or ""), what="pre-arming")
     kit.wait_until(lambda: len(emulator.commands()) >= 3, what="zeros while the command predates arming")
     kit.fresh_telemetry(backend, after=armed_at + 0.4)  # let the arming age past command_max_age_s
     backend.send(command((0.3, 0.0, 0.0), stamp=time.monotonic() - 0.35))  # after arming, but too old
-    kit.wait_until(lambda: "s old >" in (backend.status().details["refusal"] or ""), what="old-command refusal")
+    kit.wait_until(lambda: "s old >" in (backend.status().diagnostics["refusal"] or ""), what="old-command refusal")
     backend.send(command((math.nan, 0.0, 0.0)))
-    kit.wait_until(lambda: backend.status().details["refusal"] == "non-finite command", what="non-finite refusal")
+    kit.wait_until(lambda: backend.status().diagnostics["refusal"] == "non-finite command", what="non-finite refusal")
     assert kit.moving_commands(emulator) == []
-    assert backend.status().details["zeros_sent"] >= 3
+    assert backend.status().diagnostics["zeros_sent"] >= 3
 
 
 def test_unknown_mode_raises_and_stops(emulator, make_backend, kit):
@@ -102,7 +102,7 @@ def test_unknown_mode_raises_and_stops(emulator, make_backend, kit):
     kit.connect_and_arm(backend)
     with pytest.raises(ValueError, match="unknown drive mode 'warp'"):
         backend.send(command((0.2, 0.0, 0.0), mode="warp"))
-    kit.wait_until(lambda: backend.status().details["refusal"] == "no command", what="no command after the bad one")
+    kit.wait_until(lambda: backend.status().diagnostics["refusal"] == "no command", what="no command after the bad one")
 
 
 def test_disarm_sends_a_zero_burst_then_nothing(emulator, make_backend, kit):
@@ -128,8 +128,8 @@ def test_stop_bursts_zeros_and_forgets_the_command(emulator, make_backend, kit):
     backend.stop()
     kit.wait_rover_stopped(emulator)
     assert backend.status().armed  # stop is not disarm
-    kit.wait_until(lambda: backend.status().details["refusal"] == "no command", what="the command forgotten")
-    assert backend.status().details["zero_bursts"] >= 1
+    kit.wait_until(lambda: backend.status().diagnostics["refusal"] == "no command", what="the command forgotten")
+    assert backend.status().diagnostics["zero_bursts"] >= 1
 
 
 def test_estop_latches_publishes_the_topic_and_refuses_arming(make_emulator, make_backend, kit):
@@ -210,7 +210,7 @@ def test_stamped_commands_in_either_ros_generation(make_emulator, make_backend, 
 
 def test_rover_refusing_the_command_type_is_unhealthy_and_never_moves(emulator, make_backend, kit):
     backend = make_backend(emulator, command={"type": "geometry_msgs/TwistStamped"})
-    kit.wait_until(lambda: backend.status().details["command_refused"], what="the refusal")
+    kit.wait_until(lambda: backend.status().diagnostics["command_refused"], what="the refusal")
     status = backend.status()
     assert not status.healthy and "already established with type geometry_msgs/Twist" in status.message
     with pytest.raises(ArmRefused, match="refuses"):

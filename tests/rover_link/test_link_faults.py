@@ -178,7 +178,7 @@ def test_slow_consumer_goes_stale_without_late_motion_and_recovers(emulator, mak
         kit.wait_rover_moving(emulator)
     assert "round trip" in stale.message
     # Commands were skipped rather than queued behind the ones the rover had not read yet.
-    assert backend.status().details["ticks_skipped_unconfirmed"] > 0
+    assert backend.status().diagnostics["ticks_skipped_unconfirmed"] > 0
     assert kit.stale_motion(emulator) == []
 
 
@@ -212,7 +212,7 @@ def test_malformed_telemetry_goes_stale_then_lost_and_the_rover_stops(emulator, 
         kit.wait_link(backend, LinkState.CONNECTED)
     assert events_after(backend, broken_at)[:2] == [LinkState.STALE, LinkState.LOST]
     assert "telemetry" in lost.message
-    details = backend.status().details
+    details = backend.status().diagnostics
     assert details["malformed"] > 0 and "missing from joint_states" in details["last_malformed"]
     assert not backend.status().armed
     assert kit.stale_motion(emulator) == []
@@ -239,18 +239,18 @@ def test_garbage_frames_and_wrong_messages_are_counted_not_fatal(emulator, make_
     ]
     for frame in frames:
         emulator.inject(frame)
-    kit.wait_until(lambda: backend.status().details.get("bad_frames", 0) >= 4, what="bad frames counted")
+    kit.wait_until(lambda: backend.status().diagnostics.get("bad_frames", 0) >= 4, what="bad frames counted")
 
     def wrong_messages_counted() -> bool:
         # Throttled subscriptions keep only the newest message (queue_length 1), so the rover's
         # next good one may replace ours before it is sent: offer them until both got through.
         emulator.publish_as_rover("/Archimede/odom", {"pose": "garbage"})
         emulator.publish_as_rover("/Archimede/joint_states", {"header": {"stamp": {"secs": "x"}}, "name": []})
-        details = backend.status().details
+        details = backend.status().diagnostics
         return bool(details.get("malformed /Archimede/odom") and details.get("malformed /Archimede/joint_states"))
 
     kit.wait_until(wrong_messages_counted, what="malformed messages on both topics counted")
     before = backend.latest().received
     kit.wait_until(lambda: backend.latest().received > before, what="telemetry still flowing")
     assert backend.status().link is LinkState.CONNECTED
-    assert "disconnects" not in backend.status().details
+    assert "disconnects" not in backend.status().diagnostics

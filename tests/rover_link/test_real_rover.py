@@ -55,7 +55,7 @@ def test_real_rover_connects_with_complete_telemetry(rover, kit):
         kit.wait_until(lambda: rover.latest().rover_odometry is not None, 5.0, f"odometry on {rover.config.odom.topic}")
     status = rover.status()
     assert status.healthy and not status.armed, status.message
-    assert status.details["rtt_s"] is not None and status.details["rtt_s"] < rover.config.safety.max_rtt_s
+    assert status.diagnostics["rtt_s"] is not None and status.diagnostics["rtt_s"] < rover.config.safety.max_rtt_s
     rover.arm()
     assert rover.status().armed
     rover.disarm()

@@ -14,7 +14,10 @@ import time
 import numpy as np
 import pytest
 
-from backend.interface import LinkState, Telemetry, WheelCommand
+import dataclasses
+
+from backend.interface import BackendHealth, BackendStatus, LinkState, Telemetry, TerrainInfo, WheelCommand
+from backend.report import published_details
 from sim import make_backend
 from sim.backend import SimBackend
 from sim.world import SimConfig, SimulationDiverged, SimWorld
@@ -48,7 +51,7 @@ def until(b: SimBackend, condition, what: str) -> Telemetry:
 
 
 def state_is(b: SimBackend, state: str, what: str) -> Telemetry:
-    return until(b, lambda t: b.status().details["command"] == state, what)
+    return until(b, lambda t: b.status().diagnostics["command"] == state, what)
 
 
 def after(b: SimBackend, seconds: float, start: Telemetry | None = None) -> Telemetry:
@@ -103,14 +106,27 @@ def test_starts_publishes_telemetry_and_reports_health(backend):
     after(b, 0.5, first)
     status = b.status()
     assert status.healthy and status.link == LinkState.CONNECTED and not status.requires_arming
-    assert status.details["soil"] == "hard" and status.details["command"] == "none"
+    assert status.soil == "hard" and status.diagnostics["command"] == "none"
+    assert status.terrain == TerrainInfo("flat")
+
+
+def test_health_is_the_status_without_its_facts_and_the_details_keep_their_order(backend):
+    b = backend()
+    health, status = b.health(), b.status()
+    assert type(health) is BackendHealth and isinstance(status, BackendStatus)
+    head = {f.name: getattr(status, f.name) for f in dataclasses.fields(BackendHealth) if f.name != "telemetry_age"}
+    assert {f.name: getattr(health, f.name) for f in dataclasses.fields(BackendHealth) if f.name != "telemetry_age"} == head
+    assert health.telemetry_age is not None and health.telemetry_age >= 0
+    # The published details as they always were: the terrain and soil, then the counters.
+    assert list(published_details(status))[:5] == ["terrain", "soil", "wheel_set", "realtime", "step"]
+    assert published_details(status)["terrain"] == {"kind": "flat"}
 
 
 def test_fresh_commands_drive_the_rover(backend, clock):
     b = backend()
     b.send(drive(clock()))
     moving = until(b, lambda t: t.truth_pose.x > 0.2, "the rover to drive forward")
-    assert b.status().details["command"] == "ok"
+    assert b.status().diagnostics["command"] == "ok"
     assert np.all(moving.wheel_rate > 1.0)
 
 
@@ -120,7 +136,7 @@ def test_stop_brakes_the_rover_at_once(backend, clock):
     until(b, lambda t: t.truth_pose.x > 0.1, "motion")
     b.stop()
     stopped = until(b, lambda t: np.all(np.abs(t.wheel_rate) < 0.05), "the wheels to stop")
-    assert b.status().details["command"] == "ok"  # a zero command on the backend's clock, not a refusal
+    assert b.status().diagnostics["command"] == "ok"  # a zero command on the backend's clock, not a refusal
     assert after(b, 0.5, stopped).truth_pose.x == pytest.approx(stopped.truth_pose.x, abs=0.002)
 
 
@@ -130,7 +146,7 @@ def test_a_stale_command_is_refused_and_the_wheels_stop(backend, clock):
     refused = state_is(b, "stale", "the stale command to be refused")
     later = after(b, 1.0, refused)
     assert abs(later.truth_pose.x) < 0.005
-    assert b.status().details["refused_commands"] == 1
+    assert b.status().diagnostics["refused_commands"] == 1
 
 
 def test_commands_that_stop_coming_time_out_and_the_rover_stops(backend, clock):
@@ -149,7 +165,7 @@ def test_commands_that_stop_coming_time_out_and_the_rover_stops(backend, clock):
     # Sending the same old command again does not revive it...
     b.send(command)
     again = after(b, 0.5)
-    assert b.status().details["command"] == "stale" and again.truth_pose.x == pytest.approx(later.truth_pose.x, abs=0.002)
+    assert b.status().diagnostics["command"] == "stale" and again.truth_pose.x == pytest.approx(later.truth_pose.x, abs=0.002)
     # ...a fresh one drives again.
     b.send(drive(clock()))
     until(b, lambda t: t.truth_pose.x > later.truth_pose.x + 0.05, "motion on a fresh command")
@@ -159,7 +175,7 @@ def test_a_silent_sender_times_out_even_with_stamps_ahead_of_the_backend_clock(b
     b = backend(command_timeout=0.1)
     b.send(drive(clock() + 0.08))  # within the tolerance: accepted
     until(b, lambda t: t.truth_pose.x > 0.05, "motion")
-    assert b.status().details["command"] == "ok"
+    assert b.status().diagnostics["command"] == "ok"
     # 0.15 s after it arrived; by its stamp it would be only 0.07 s old.
     clock.advance(0.15)
     state_is(b, "stale", "the arrival-age watchdog")
@@ -172,7 +188,7 @@ def test_a_command_stamped_on_another_clock_is_refused(backend, clock):
     b.send(drive(clock() + 3600.0))  # e.g. a wall-clock (time.time) stamp against a monotonic backend
     refused = state_is(b, "future_stamp", "the refusal")
     assert abs(after(b, 0.5, refused).truth_pose.x) < 0.005
-    assert b.status().details["refused_commands"] == 1
+    assert b.status().diagnostics["refused_commands"] == 1
 
 
 def test_non_finite_command_means_stop(backend, clock):
@@ -198,14 +214,14 @@ def test_reset_puts_the_rover_at_the_pose_stopped(backend, clock):
     b.send(drive(clock()))
     before = until(b, lambda t: t.truth_pose.x > 0.05, "motion")
     b.reset((1.0, 2.0, 0.5))
-    until(b, lambda t: b.status().details["resets"] == 1, "the reset")
+    until(b, lambda t: b.status().diagnostics["resets"] == 1, "the reset")
     after_reset = b.latest()
     pose = after_reset.truth_pose
     assert (pose.x, pose.y, pose.yaw) == pytest.approx((1.0, 2.0, 0.5), abs=0.01)
     # Time and encoder counts run on: no jump backwards for the consumer.
     assert after_reset.stamp > before.stamp
     assert np.all(after_reset.wheel_angle >= before.wheel_angle - 1e-9)
-    assert b.status().details["command"] == "none"  # the old command was dropped
+    assert b.status().diagnostics["command"] == "none"  # the old command was dropped
     later = after(b, 0.5, after_reset)
     assert later.truth_pose.x == pytest.approx(1.0, abs=0.01)
     with pytest.raises(ValueError, match="pose"):
@@ -219,7 +235,7 @@ def test_realtime_pacing_never_runs_ahead_of_the_wall_clock():
         b.start()
         telemetry = b.wait_for_telemetry(lambda t: t.stamp > 0.3, DEADLINE)
         assert telemetry.stamp <= time.monotonic() - started + 0.05
-        assert b.status().details["realtime"] is True
+        assert b.status().diagnostics["realtime"] is True
     finally:
         b.close()
 
@@ -276,7 +292,7 @@ def test_a_physics_fault_makes_it_unhealthy_until_reset(clock):
         b.send(drive(clock()))
         b.reset()
         recovered = until(b, lambda t: b.status().healthy, "recovery after reset")
-        assert b.status().details["command"] == "none"  # the reset dropped the command sent while faulted
+        assert b.status().diagnostics["command"] == "none"  # the reset dropped the command sent while faulted
         assert abs(after(b, 0.2, recovered).truth_pose.x) < 0.005
     finally:
         b.close()
