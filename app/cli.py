@@ -115,7 +115,6 @@ def _settings_error(error: ValidationError) -> str:
 
 def serve(args: argparse.Namespace) -> int:
     from app.backends import BackendUnavailable, check_backend
-    from app.server import serve as run_server
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     overrides = {name: getattr(args, name) for name in args.settings_names if getattr(args, name) is not None}
@@ -128,6 +127,10 @@ def serve(args: argparse.Namespace) -> int:
     except (ValueError, BackendUnavailable) as error:
         print(f"archimede serve: refusing to start: {error}", file=sys.stderr)
         return USAGE_ERROR
+    # Only now the server's stack (FastAPI, viser, the scene): a refused configuration is told
+    # at once, without loading it.
+    from app.server import serve as run_server
+
     return run_server(settings)
 
 

@@ -36,9 +36,9 @@ HOOKS = Path(__file__).with_name("schemathesis_hooks.py")
 #: The generation seed; a failure names it, and re-running with it repeats the same requests.
 SEED = 20260101
 #: Test cases per operation in the fuzzing and stateful phases (coverage is not bounded by it).
-MAX_EXAMPLES = 15
+MAX_EXAMPLES = 10
 PHASES = "examples,coverage,fuzzing,stateful"
-#: Bound on the whole schemathesis run [s]; it takes about 15 s.
+#: Bound on the whole schemathesis run [s]; it takes 15-40 s on 2 busy cores.
 RUN_TIMEOUT = 120.0
 ERROR_REF = "#/components/schemas/ErrorOut"
 

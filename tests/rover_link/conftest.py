@@ -18,11 +18,14 @@ from rover_link import RoverLinkBackend, RoverLinkConfig
 T = TypeVar("T")
 #: Poll period while waiting for a condition [s].
 POLL_S = 0.005
+#: Bound on waiting for a condition [s]: liveness only, a healthy run meets it far sooner (the
+#: longest waits are drives of a few seconds in real time, on two busy cores).
+DEADLINE_S = 30.0
 #: The rover's own command timeout, which defines a stale command [s].
 STALE_COMMAND_S = 0.5
 
 
-def wait_until(condition: Callable[[], T], timeout: float = 10.0, what: str = "condition") -> T:
+def wait_until(condition: Callable[[], T], timeout: float = DEADLINE_S, what: str = "condition") -> T:
     """Poll condition until it returns something truthy; fail with `what` at the deadline."""
     deadline = time.monotonic() + timeout
     while True:
@@ -34,11 +37,11 @@ def wait_until(condition: Callable[[], T], timeout: float = 10.0, what: str = "c
         time.sleep(POLL_S)
 
 
-def wait_link(backend: RoverLinkBackend, state: LinkState, timeout: float = 10.0) -> None:
+def wait_link(backend: RoverLinkBackend, state: LinkState, timeout: float = DEADLINE_S) -> None:
     wait_until(lambda: backend.status().link is state, timeout, f"link {state.value} (now {backend.status()})")
 
 
-def wait_history(backend: RoverLinkBackend, state: LinkState, after: float, timeout: float = 10.0) -> Any:
+def wait_history(backend: RoverLinkBackend, state: LinkState, after: float, timeout: float = DEADLINE_S) -> Any:
     """The first link event into `state` after monotonic time `after`."""
 
     def find() -> Any:
@@ -69,7 +72,7 @@ def telemetry_count(emulator: RosbridgeEmulator) -> int:
 def wait_telemetry(emulator: RosbridgeEmulator, n: int) -> None:
     """Let n more joint_states go out (a condition-based stand-in for 'some time passes')."""
     target = telemetry_count(emulator) + n
-    wait_until(lambda: telemetry_count(emulator) >= target, 10.0, f"{n} more joint_states")
+    wait_until(lambda: telemetry_count(emulator) >= target, DEADLINE_S, f"{n} more joint_states")
 
 
 class Driver:
@@ -129,7 +132,7 @@ class Driver:
         self._thread.join(2.0)
 
 
-def wait_status(emulator: RosbridgeEmulator, text: str, timeout: float = 10.0) -> Any:
+def wait_status(emulator: RosbridgeEmulator, text: str, timeout: float = DEADLINE_S) -> Any:
     """The first status the emulator sent whose text contains `text`."""
 
     def find() -> Any:
@@ -138,7 +141,7 @@ def wait_status(emulator: RosbridgeEmulator, text: str, timeout: float = 10.0) -
     return wait_until(find, timeout, f"a status containing {text!r} in {emulator.statuses()}")
 
 
-def fresh_telemetry(backend: RoverLinkBackend, after: float, timeout: float = 10.0) -> Any:
+def fresh_telemetry(backend: RoverLinkBackend, after: float, timeout: float = DEADLINE_S) -> Any:
     """The first telemetry received after monotonic time `after`."""
 
     def find() -> Any:
@@ -153,11 +156,11 @@ def connect_and_arm(backend: RoverLinkBackend) -> None:
     backend.arm()
 
 
-def wait_rover_moving(emulator: RosbridgeEmulator, timeout: float = 10.0) -> None:
+def wait_rover_moving(emulator: RosbridgeEmulator, timeout: float = DEADLINE_S) -> None:
     wait_until(lambda: emulator.rover().moving, timeout, "the rover to move")
 
 
-def wait_rover_stopped(emulator: RosbridgeEmulator, timeout: float = 10.0) -> None:
+def wait_rover_stopped(emulator: RosbridgeEmulator, timeout: float = DEADLINE_S) -> None:
     wait_until(lambda: not emulator.rover().moving, timeout, "the rover to stop")
 
 
