@@ -199,6 +199,26 @@ class Teleop:
             stop.set()
             thread.join()
 
+    @contextlib.contextmanager
+    def renewing(self, period: float = 0.2):
+        """Renew the control lease (take_control, no drive input) every `period` seconds while
+        the block runs, so the lease cannot lapse whatever the block waits for."""
+        stop = threading.Event()
+
+        def run() -> None:
+            while not stop.is_set():
+                with contextlib.suppress(Exception):
+                    self.send({"type": "take_control"})
+                stop.wait(period)
+
+        thread = threading.Thread(target=run, daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join()
+
     def close(self) -> None:
         self.ws.close()
 

@@ -51,10 +51,17 @@ def test_driving_forward_moves_the_truth_and_the_watchdog_stops_it(srv, teleop_f
     assert far["odometry_error"] < 0.05
     assert far["distance_travelled"] > 0.3
 
-    # No more input: the watchdog ramps the rover down to a stop on its own.
-    halted = client.wait_state(stopped)
+    # No more drive input: the watchdog ramps the rover down to a stop on its own, though the
+    # lease is still held (renewed without driving, so it cannot lapse however slow the stop is
+    # seen): the watchdog stops motion, not the lease.
+    holders = []
+    with client.renewing():
+        halted = client.wait_state(lambda s: holders.append(s["lease_holder"]) or stopped(s))
     assert halted["command"] == {"vx": 0.0, "vy": 0.0, "wz": 0.0}
-    assert halted["lease_holder"] == client.id  # the watchdog stops motion, not the lease
+    # Every state on the way (the stream sends each at 30 Hz; a renewal comes every 0.2 s) shows
+    # the lease held: had the watchdog dropped it, frames between the drop and the next renewal
+    # would show no holder.
+    assert set(holders) == {client.id}
     # ... and it stays stopped.
     later = [client.next_of("state") for _ in range(10)][-1]
     assert moved(later, halted) < 0.005
