@@ -154,8 +154,12 @@ class Teleop:
 
     def wait_state(self, predicate, deadline: float = DEADLINE) -> dict:
         end = time.monotonic() + deadline
+        state = None
         while True:
-            state = self.next_of("state", deadline=max(0.01, end - time.monotonic()))
+            try:
+                state = self.next_of("state", deadline=max(0.01, end - time.monotonic()))
+            except AssertionError as error:  # no frame before the deadline: say what was seen last
+                raise AssertionError(f"state condition not met within {deadline} s ({error}); last state: {state}") from None
             if predicate(state):
                 return state
             if time.monotonic() > end:
