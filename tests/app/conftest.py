@@ -185,14 +185,14 @@ class Teleop:
         return self.wait_state(taken)
 
     @contextlib.contextmanager
-    def hold(self, vx: float = 0.0, vy: float = 0.0, wz: float = 0.0, period: float = 0.05):
-        """Send a drive frame every `period` seconds while the block runs."""
+    def _repeating(self, message: dict, period: float):
+        """Send `message` every `period` seconds, from a thread, while the block runs."""
         stop = threading.Event()
 
         def run() -> None:
             while not stop.is_set():
                 with contextlib.suppress(Exception):
-                    self.send({"type": "drive", "vx": vx, "vy": vy, "wz": wz})
+                    self.send(message)
                 stop.wait(period)
 
         thread = threading.Thread(target=run, daemon=True)
@@ -203,25 +203,14 @@ class Teleop:
             stop.set()
             thread.join()
 
-    @contextlib.contextmanager
+    def hold(self, vx: float = 0.0, vy: float = 0.0, wz: float = 0.0, period: float = 0.05):
+        """Send a drive frame every `period` seconds while the block runs."""
+        return self._repeating({"type": "drive", "vx": vx, "vy": vy, "wz": wz}, period)
+
     def renewing(self, period: float = 0.2):
         """Renew the control lease (take_control, no drive input) every `period` seconds while
         the block runs, so the lease cannot lapse whatever the block waits for."""
-        stop = threading.Event()
-
-        def run() -> None:
-            while not stop.is_set():
-                with contextlib.suppress(Exception):
-                    self.send({"type": "take_control"})
-                stop.wait(period)
-
-        thread = threading.Thread(target=run, daemon=True)
-        thread.start()
-        try:
-            yield
-        finally:
-            stop.set()
-            thread.join()
+        return self._repeating({"type": "take_control"}, period)
 
     def close(self) -> None:
         self.ws.close()
