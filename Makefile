@@ -17,7 +17,6 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	$(VENV)/bin/lint-imports
 	$(PY) -m pytest
 
 run: $(STAMP)

@@ -67,6 +67,15 @@ def figure(width: float, height: float):
     return fig
 
 
+def style_plan_axes(ax) -> None:
+    """A plan view of paths: x and y [m] at one scale, a light grid, the legend."""
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+
+
 def save(fig, path: Path) -> Path:
     """Lay the figure out tightly and write it to path (PNG by its suffix)."""
     fig.tight_layout()

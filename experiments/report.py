@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.output import figure, save, write_csv, write_json, write_rows
+from experiments.output import figure, save, style_plan_axes, write_csv, write_json, write_rows
 from experiments.runs import SLIP_SKIP, WHEELS, RunSeries, compute_metrics, run_slip, series_columns
 
 
@@ -52,11 +52,7 @@ def plot_path(path: Path, run: RunSeries, result: dict) -> Path:
         title += (f": end error {result['end_error_m'] * 100:.1f} cm ({result['end_error_pct']:.2f} % of "
                   f"{result['path_length']:.2f} m)")
     ax.set_title(title, fontsize=9)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    style_plan_axes(ax)
     return save(fig, path)
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.output import figure, save, write_json
+from experiments.output import figure, save, style_plan_axes, write_json
 from experiments.scenarios import ScenarioResult, SlipSweepResult
 
 
@@ -41,11 +41,7 @@ def plot_path(path: Path, result: ScenarioResult) -> Path:
         f"({m['end_error_pct']:.2f} % of {m['path_length']:.2f} m)",
         fontsize=9,
     )
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    style_plan_axes(ax)
     return save(fig, path)
 
 

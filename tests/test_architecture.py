@@ -1,8 +1,8 @@
 """The shape of the code base: import contracts and the size rule for product modules.
 
-The import contracts themselves live in pyproject.toml ([tool.importlinter]) and `make test` runs
-`lint-imports` before pytest; this test runs them too, so a contract broken by a change fails in
-the suite as well, with import-linter's report as the message.
+The import contracts themselves live in pyproject.toml ([tool.importlinter]); this suite (so
+`make test`) runs `lint-imports` on them, with import-linter's report as the message when one
+breaks.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def test_the_import_contracts_hold():
     lint = Path(sys.executable).with_name("lint-imports")
     done = subprocess.run([str(lint), "--config", str(REPO / "pyproject.toml")], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
-    assert "broken" in done.stdout and "0 broken" in done.stdout, done.stdout
+    assert "0 broken" in done.stdout, done.stdout
 
 
 def test_the_product_packages_are_the_ones_checked():
