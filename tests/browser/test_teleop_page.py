@@ -6,9 +6,11 @@ gamepad through the Gamepad API) and checks the rover through GET /api/state.
 
 from __future__ import annotations
 
+import io
 import math
 import re
 import struct
+import time
 
 import matplotlib.image
 import numpy as np
@@ -250,14 +252,15 @@ def _uncovered_canvas_points(page) -> np.ndarray:
     return points
 
 
-def _canvas_pixels(points: np.ndarray, screenshot) -> np.ndarray:
-    """(N, 3) RGB [0-255] of the screenshot at those page points."""
-    image = np.rint(matplotlib.image.imread(screenshot)[..., :3] * 255.0).astype(int)
+def _canvas_pixels(points: np.ndarray, screenshot: bytes) -> np.ndarray:
+    """(N, 3) RGB [0-255] of the PNG screenshot at those page points."""
+    image = np.rint(matplotlib.image.imread(io.BytesIO(screenshot), format="png")[..., :3] * 255.0).astype(int)
     return image[points[:, 1].astype(int), points[:, 0].astype(int)]
 
 
-def assert_scene_drawn(rgb: np.ndarray) -> None:
-    """The canvas pixels (N, 3) show the scene: the ground, a drive-mode region, and spread."""
+def scene_not_drawn(rgb: np.ndarray) -> str | None:
+    """What the canvas pixels (N, 3) lack of the drawn scene (the ground, a drive-mode region,
+    spread), or None when they show it."""
     red, green, blue = rgb[:, 0], rgb[:, 1], rgb[:, 2]
     luminance = 0.299 * red + 0.587 * green + 0.114 * blue
     ground = np.mean(
@@ -269,9 +272,45 @@ def assert_scene_drawn(rgb: np.ndarray) -> None:
         f"ground {ground:.3f} and regions {region:.3f} of the canvas; luminance std {luminance.std():.1f}; "
         f"{colours} colours; median colour {np.median(rgb, axis=0)}"
     )
-    assert ground >= MIN_GROUND_SHARE, f"no ground drawn: {seen}"
-    assert region >= MIN_REGION_SHARE, f"no drive-mode region drawn: {seen}"
-    assert luminance.std() >= MIN_LUMINANCE_STD and colours >= MIN_COLOURS, f"a flat canvas: {seen}"
+    if ground < MIN_GROUND_SHARE:
+        return f"no ground drawn: {seen}"
+    if region < MIN_REGION_SHARE:
+        return f"no drive-mode region drawn: {seen}"
+    if luminance.std() < MIN_LUMINANCE_STD or colours < MIN_COLOURS:
+        return f"a flat canvas: {seen}"
+    return None
+
+
+def test_the_scene_check_refuses_a_blank_canvas_and_accepts_ground_with_a_region():
+    blank = np.full((2000, 3), (254, 254, 253))
+    assert scene_not_drawn(blank).startswith("no ground drawn")
+    ground = np.tile([[238, 234, 224], [205, 205, 200], [180, 176, 168], [247, 246, 242]], (400, 1))
+    assert scene_not_drawn(ground).startswith("no drive-mode region drawn")
+    rng = np.random.default_rng(0)
+    region = np.clip(np.array([200, 215, 240]) + rng.integers(-40, 10, (400, 3)), 0, 255)
+    assert scene_not_drawn(np.vstack([ground, region])) is None
+
+
+#: How long the viewer may take to draw its first frame of the scene once its panel shows the
+#: live rover [s]: a liveness bound. Its panel is DOM and shows at once; the canvas waits for
+#: software WebGL to compile the scene's shaders, which takes seconds on a loaded machine.
+FIRST_DRAW_DEADLINE = 60.0
+
+
+def _screenshot_once_drawn(page, points: np.ndarray) -> bytes:
+    """A screenshot of the page (PNG bytes) once its canvas shows the scene at those points.
+
+    The viewer's status panel says nothing about its canvas: under load the canvas was still
+    blank (only the clear colour) when the panel already showed the rover driving (CI, 1 run in
+    about 20). No event tells when WebGL has drawn, so the screenshots themselves are the signal."""
+    end = time.monotonic() + FIRST_DRAW_DEADLINE
+    while True:
+        shot = page.screenshot()
+        missing = scene_not_drawn(_canvas_pixels(points, shot))
+        if missing is None:
+            return shot
+        if time.monotonic() > end:
+            raise AssertionError(f"the scene not drawn within {FIRST_DRAW_DEADLINE} s: {missing}")
 
 
 def test_screenshot_of_the_page_shows_the_3d_scene_drawn(viewer_page, teleop_server, tmp_path, viewport):
@@ -290,13 +329,11 @@ def test_screenshot_of_the_page_shows_the_3d_scene_drawn(viewer_page, teleop_ser
         page.keyboard.up("q")
         page.keyboard.up("w")
     points = _uncovered_canvas_points(page)
-    path = tmp_path / "teleop.png"
-    page.screenshot(path=str(path))
-    data = path.read_bytes()
+    data = _screenshot_once_drawn(page, points)
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     width, height = struct.unpack(">II", data[16:24])
     assert (width, height) == (viewport["width"], viewport["height"])
-    assert_scene_drawn(_canvas_pixels(points, path))
+    (tmp_path / "teleop.png").write_bytes(data)
 
 
 #: The picked ICR in the viewer's click-to-drive line (app.scene.format_pick), 3 decimals [m].
