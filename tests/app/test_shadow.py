@@ -261,15 +261,19 @@ def test_serve_with_a_shadow_simulation_overlays_its_track(emulator, launch, tel
 
         viewer = SceneMirror(url=server.ws_url + "viser")
         try:
-            # The trace and the ghost's pose can arrive in different message windows: wait for both.
+            # The traces' chunks and the ghost's pose can arrive in different message windows
+            # (a fresh-clone run saw the odometry trace's first chunk only): wait for all three.
+            def reached(m, trace):
+                points = chunk_points(m, trace)
+                return len(points) > 0 and points[:, 0].max() > 0.3
+
             viewer.poll(
-                lambda m: len(chunk_points(m, "shadow")) and chunk_points(m, "shadow")[:, 0].max() > 0.3
+                lambda m: reached(m, "shadow") and reached(m, "odometry")
                 and m.nodes.get("/shadow", {}).get("position") is not None,
-                "the shadow trace and the ghost's pose over viser's WebSocket",
+                "the shadow and odometry traces and the ghost's pose over viser's WebSocket",
             )
             ghost = viewer.nodes["/shadow"]
             assert ghost["visible"] and ghost["position"][0] == pytest.approx(shadow["pose"][0], abs=0.05)
-            assert chunk_points(viewer, "odometry")[:, 0].max() > 0.3
         finally:
             viewer.close()
     finally:
