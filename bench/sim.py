@@ -8,7 +8,8 @@ every 2 steps); `backend_wake_delay_ms_p50` / `_max` is how late another thread 
 wakes from a 10 ms sleep while that backend runs (waiting for the GIL, which PyBullet holds while
 it steps; SimBackend pauses every GIL_SLICE to bound it). Each figure is the best of several repeats, so other load on the machine
 inflates it least; the `*_cpu` figures divide by CPU time instead of wall time. Targets (wall
-clock): >= 15x flat, >= 8x heightfield.
+clock): >= 15x flat, >= 8x heightfield; and three ratios to the flat bare world's rate of the same
+run (RATIOS): heightfield >= 0.6, loose soil >= 0.85, threaded backend >= 0.8.
 """
 
 from __future__ import annotations
@@ -31,6 +32,13 @@ from sim.backend import SimBackend
 from sim.world import DT, SimConfig, SimWorld
 
 TARGETS = {"rtf_flat": 15.0, "rtf_heightfield": 8.0}
+#: What each extra costs, as a real-time factor over the bare flat world's in the same run:
+#: (figure, numerator, denominator, target, label).
+RATIOS = (
+    ("ratio_heightfield_flat", "rtf_heightfield", "rtf_flat", 0.6, "heightfield 256² / flat ground"),
+    ("ratio_loose_hard_flat", "rtf_flat_loose", "rtf_flat", 0.85, "loose soil A (slip model) / hard ground, flat"),
+    ("ratio_backend_bare_flat", "rtf_backend_flat", "rtf_flat", 0.8, "threaded SimBackend / bare SimWorld, flat"),
+)
 
 
 def _rtf(config: SimConfig, seconds: float, repeat: int) -> tuple[float, float, float]:
@@ -106,10 +114,13 @@ def measure(seconds: float = 10.0, repeat: int = 3, scenarios: bool = True) -> d
     result["rtf_backend_flat"] = round(rtf, 1)
     result["backend_wake_delay_ms_p50"] = round(delay_median, 2)
     result["backend_wake_delay_ms_max"] = round(delay_max, 2)
+    for key, numerator, denominator, _target, _label in RATIOS:
+        result[key] = round(result[numerator] / result[denominator], 2)
     if scenarios:
         result["scenario_all_wall_s"] = round(_scenario_all_wall(), 2)
-    result["targets"] = TARGETS
-    result["meets_targets"] = all(result[key] >= value for key, value in TARGETS.items())
+    targets = {**TARGETS, **{key: target for key, _n, _d, target, _label in RATIOS}}
+    result["targets"] = targets
+    result["meets_targets"] = all(result[key] >= value for key, value in targets.items())
     return result
 
 
@@ -142,10 +153,14 @@ def figures(result: dict) -> list[dict]:
           result["backend_wake_delay_ms_p50"], "ms"),
         f("backend_wake_delay_ms_max", "the same, max", result["backend_wake_delay_ms_max"], "ms"),
     ]
+    for key, _numerator, _denominator, target, label in RATIOS:
+        if key in result:
+            items.append(f(key, f"{label} (target ≥ {target:g})", result[key], "of the flat rate"))
     if "scenario_all_wall_s" in result:
         items.append(f("scenario_all_wall_s", "`archimede scenario all`, wall time", result["scenario_all_wall_s"], "s",
                        "python_loop", "time", "run"))
-    items.append(f("meets_targets", "meets the wall-clock targets (" + ", ".join(f"{k} ≥ {v:g}×" for k, v in TARGETS.items()) + ")",
+    targets = result.get("targets", TARGETS)
+    items.append(f("meets_targets", "meets the targets (" + ", ".join(f"{k} ≥ {v:g}" for k, v in targets.items()) + ")",
                    result["meets_targets"], ""))
     return items
 

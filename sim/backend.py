@@ -71,7 +71,8 @@ class SimBackend(Backend):
     config: what to simulate (terrain, soil, wheel set, sensors, start pose); see SimConfig.
     realtime: pace to the wall clock (True) or run as fast as possible (False).
     command_timeout: commands older than this are refused, wheels stop [s], 0.02..5.
-    publish_every: publish telemetry every this many physics steps (1 = 240 Hz), 1..240.
+    publish_every: publish telemetry every this many physics steps (1 = 240 Hz), 1..240; in
+        fast mode also no more often than that in wall time.
     clock: the monotonic clock [s] commands are stamped with and the watchdog measures their
         age on (time.monotonic); telemetry's `received` is on it too.
 
@@ -314,6 +315,7 @@ class SimBackend(Backend):
         deadline = time.perf_counter()
         window_start, window_steps = time.perf_counter(), 0
         pause_at = deadline + GIL_SLICE
+        publish_period, publish_at = self.publish_every * DT, deadline
         while not self._stop_event.is_set():
             self._apply_requests(world)
             if self._fault is not None:
@@ -328,22 +330,26 @@ class SimBackend(Backend):
                 self._enter_fault(world, f"simulation fault: {error}")
                 continue
             window_steps += 1
-            if world.step_index % self.publish_every == 0:
+            now = time.perf_counter()
+            # Telemetry at publish_every steps, but in fast mode no more often in wall time than
+            # in real time: nobody reads the latest sample faster than that, and building one
+            # costs a third of a physics step (at 40-120x real time it took a fifth of the time).
+            if world.step_index % self.publish_every == 0 and (self.realtime or now >= publish_at):
                 self._publish(world)
+                publish_at = now + publish_period
             if window_steps >= RATE_WINDOW:
-                now = time.perf_counter()
                 self._rtf = window_steps * DT / max(now - window_start, 1e-9)
                 window_start, window_steps = now, 0
             if self.realtime:
                 deadline += DT
-                ahead = deadline - time.perf_counter()
+                ahead = deadline - now
                 if ahead > 0:
                     self._stop_event.wait(ahead)
                     pause_at = time.perf_counter() + GIL_SLICE
                     continue
                 if ahead < -MAX_LAG:
-                    deadline = time.perf_counter()
-            if time.perf_counter() >= pause_at:
+                    deadline = now
+            if now >= pause_at:
                 # A blocking wait hands the GIL to a waiting thread; a zero sleep would not (this
                 # thread usually wins it straight back, and the waiter's forced switch restarts).
                 self._stop_event.wait(GIL_PAUSE)

@@ -31,10 +31,19 @@ from sim.terrain import build_terrain
 
 #: Physics step [s] (240 Hz), fixed.
 DT = 1.0 / 240.0
+#: Contacts with the ground farther from touching than this [m] are not solved (see reset()).
+CONTACT_PROCESSING_THRESHOLD = 0.0
 #: Gap between the wheels and the ground when the rover is placed [m].
 SPAWN_CLEARANCE = 0.003
 #: Below this goal [rad/s] a wheel counts as stopped (no slip, no compaction resistance).
 STOPPED_WHEEL_SPEED = 1e-3
+#: The slip model reads the contacts and sets the wheel motors every this many steps (48 Hz),
+#: and at once when a drive goal changes. Its inputs are low-pass filtered over
+#: slip_time_constant (0.1 s, about 24 steps), so sampling them at 48 Hz changes the slip by
+#: far less than its scenario tolerances, and the model's Python work (about as long as a
+#: physics step) is paid a fifth as often. Odd, so that the solver's period-2 swing of the
+#: drive torque between the axles is not sampled at one phase only.
+SLIP_UPDATE_STEPS = 5
 #: Divergence check period [steps] and limits: a base speed [m/s] or position [m] beyond these
 #: means the physics blew up.
 DIVERGENCE_CHECK_STEPS = 24
@@ -152,7 +161,9 @@ class SimWorld:
             else None
         )
         self._encoders = Encoders(self.config.sensors)
-        self._alpha = DT / (self.config.slip_time_constant + DT)
+        # The filter's gain per update of the slip model (one every SLIP_UPDATE_STEPS steps).
+        update_period = SLIP_UPDATE_STEPS * DT
+        self._alpha = update_period / (self.config.slip_time_constant + update_period)
         self._torque_cap = [ARCHIMEDE_SERVO_TORQUE] * 4
         self._client = p.connect(p.DIRECT)
         if self._client < 0:
@@ -196,7 +207,14 @@ class SimWorld:
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=cid)
         terrain = self.config.terrain
         self.ground_id = build_terrain(terrain, cid)
-        p.changeDynamics(self.ground_id, -1, lateralFriction=self.soil.contact_friction, physicsClientId=cid)
+        # Only touching or penetrating contacts enter the solver (Bullet's default also solves
+        # every speculative one within the breaking threshold). A wheel on a heightfield has up
+        # to four contacts with neighbouring triangles, most of them up to 3 mm short of touching: solving
+        # those doubled the step's cost and moved the end pose of a 4 s drive by < 0.5 mm.
+        p.changeDynamics(
+            self.ground_id, -1, lateralFriction=self.soil.contact_friction,
+            contactProcessingThreshold=CONTACT_PROCESSING_THRESHOLD, physicsClientId=cid,
+        )
 
         base_position, base_orientation = self._spawn_pose(x, y, yaw)
         self.rover_id = p.loadURDF(
@@ -232,6 +250,7 @@ class SimWorld:
         self._contact_xy = np.zeros((4, 2))
         self._torque = np.zeros(4)
         self._wheel_motor_dirty = True
+        self._slip_countdown = 0
         self._clamped = 0
         self._apply_steer_goal()
         self._step_index = 0
@@ -347,7 +366,10 @@ class SimWorld:
 
     def _step_once(self) -> None:
         if self._slip_model is not None:
-            self._update_slip()
+            if self._slip_countdown == 0 or self._wheel_motor_dirty:
+                self._update_slip()
+                self._slip_countdown = SLIP_UPDATE_STEPS
+            self._slip_countdown -= 1
         elif self._wheel_motor_dirty:
             p.setJointMotorControlArray(
                 self.rover_id, self._wheel_joints, p.VELOCITY_CONTROL, targetVelocities=self._speed_goal.tolist(),
