@@ -4,8 +4,9 @@ docs/bench.json) the results, the machine and the calibrations go into that file
 `python -m bench.readme` rewrites the README's Performance tables.
 
 The defaults keep the whole run to a few minutes on 2 cores: kinematics as `bench kinematics`,
-sim as `bench sim` (10 simulated seconds per run, best of 3, and `scenario all`), latency with
-1, 10 and 30 viewers for 8 s each and the analysis case on a 60 s recording. A bench that fails
+sim as `bench sim` (10 simulated seconds per run, best of 3, and `scenario all`), latency as
+`bench latency` (the driver at 50 Hz alone, then with 30 teleop and 5 viser viewers, 20 s each)
+and the analysis case on a 60 s recording. A bench that fails
 is recorded with its error (the file then says the last run of it failed) and the exit status
 is 1.
 """
@@ -25,14 +26,15 @@ NAMES = ("kinematics", "sim", "latency")
 def _plan(args) -> dict:
     from bench import kinematics, latency, sim
 
-    viewers = [int(v) for v in args.latency_viewers.split(",")]
     return {
         "kinematics": (lambda: kinematics.measure(), kinematics.figures,
                        {"mode": "general_ackermann", "policy": "paper", "compare_mode": "outer_ackermann", "repeat": 5}),
         "sim": (lambda: sim.measure(args.sim_seconds, args.sim_repeat, not args.no_scenarios), sim.figures,
                 {"sim_seconds_per_run": args.sim_seconds, "repeat": args.sim_repeat, "scenarios": not args.no_scenarios}),
-        "latency": (lambda: latency.measure(viewers, args.latency_seconds, 20.0, args.analysis_s), latency.figures,
-                    {"viewers": viewers, "seconds_per_level": args.latency_seconds, "drive_hz": 20.0,
+        "latency": (lambda: latency.measure(latency.TELEOP_VIEWERS, latency.VISER_VIEWERS, latency.DRIVE_HZ,
+                                            args.latency_seconds, args.analysis_s), latency.figures,
+                    {"teleop_viewers": latency.TELEOP_VIEWERS, "viser_viewers": latency.VISER_VIEWERS,
+                     "drive_hz": latency.DRIVE_HZ, "seconds_per_case": args.latency_seconds,
                      "analysis_recording_s": args.analysis_s}),
     }
 
@@ -43,8 +45,7 @@ def main(argv=None) -> int:
     parser.add_argument("--sim-seconds", type=float, default=10.0, help="simulated seconds per sim run")
     parser.add_argument("--sim-repeat", type=int, default=3, help="repeats per sim figure")
     parser.add_argument("--no-scenarios", action="store_true", help="skip the `scenario all` wall time")
-    parser.add_argument("--latency-viewers", default="1,10,30", help="comma-separated viewer counts")
-    parser.add_argument("--latency-seconds", type=float, default=8.0, help="measurement window per level [s]")
+    parser.add_argument("--latency-seconds", type=float, default=20.0, help="measurement window per latency case [s]")
     parser.add_argument("--analysis-s", type=float, default=60.0, help="recording length of the analysis case; 0 skips it")
     machine.add_json_option(parser)
     args = parser.parse_args(argv)
@@ -52,8 +53,8 @@ def main(argv=None) -> int:
     unknown = sorted(set(names) - set(NAMES))
     if unknown:
         parser.error(f"unknown bench(es) {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
-    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 600):
-        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 600]")
+    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 60):
+        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 60]")
     if not (args.analysis_s == 0 or 3.0 <= args.analysis_s <= 600):
         parser.error("--analysis-s must be 0 (skip) or in [3, 600] s")
 

@@ -147,22 +147,29 @@ def _sim_table(entry: dict) -> list[str]:
 
 def _latency_table(entry: dict) -> list[str]:
     result = entry["result"]
+    verdict = "meets it" if result["meets_target"] else "misses it"
     lines = [
         f"Control loop at {result['control_rate_hz']:g} Hz ({result['control_period_ms']:g} ms), state frames at "
-        f"{result['state_rate_hz']:g} Hz, {result['seconds_per_level']:g} s per level; server start-up "
-        f"{result['startup_s']:g} s, shutdown {result['shutdown_s']:g} s (exit {result['shutdown_exit_code']}).",
+        f"{result['state_rate_hz']:g} Hz, {result['seconds_per_case']:g} s per case; target: loaded command→state p99 "
+        f"≤ {result['target_p99_ms']:g} ms (this run {verdict}); server start-up {result['startup_s']:g} s, shutdown "
+        f"{result['shutdown_s']:g} s (exit {result['shutdown_exit_code']}).",
         "",
-        "| viewers | command→state p50 / p99 | loop lateness p50 / p99 | overruns | compute per tick p50 | "
-        "server CPU | bare 100 Hz sleep loop p99 (the machine) |",
-        "|---|---|---|---|---|---|---|",
+        "| case | command→state p50 / p99 (max) | loop lateness p50 / p99 | overruns | compute per tick p50 | "
+        "server CPU | viewers' process CPU | bare 100 Hz sleep loop p99 (the machine) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for level in result["levels"]:
-        latency, lateness = level["latency_ms"], level["loop_lateness_ms"]
+    for case in result["cases"]:
+        latency, lateness = case["latency_ms"], case["loop_lateness_ms"]
+        if case["teleop_viewers"] or case["viser_viewers"]:
+            load = f"{case['teleop_viewers']} teleop + {case['viser_viewers']} viser viewers"
+        else:
+            load = "no viewers"
         lines.append(
-            f"| {level['viewers']} | {_number(latency['p50'])} / {_number(latency['p99'])} ms | "
-            f"{_number(lateness.get('p50'))} / {_number(lateness.get('p99'))} ms | {level['loop_overruns']} | "
-            f"{_number(level['loop_compute_ms'].get('p50'))} ms | {_number(level['server_cpu_percent'])} % of a core | "
-            f"{_number(level['timer_baseline_ms']['p99'])} ms |"
+            f"| driver at {case['drive_hz']:g} Hz, {load} | {_number(latency['p50'])} / {_number(latency['p99'])} "
+            f"({_number(latency['max'])}) ms | {_number(lateness.get('p50'))} / {_number(lateness.get('p99'))} ms | "
+            f"{case['loop_overruns']} | {_number(case['loop_compute_ms'].get('p50'))} ms | "
+            f"{_number(case['server_cpu_percent'])} % of a core | {_number(case['viewers_cpu_percent'])} % of a core | "
+            f"{_number(case['timer_baseline_ms']['p99'])} ms |"
         )
     analysis = result.get("analysis")
     if analysis:

@@ -49,19 +49,22 @@ def _window(p99: float) -> dict:
 
 
 def _latency_result() -> dict:
-    levels = [
-        {"viewers": n, "latency_ms": {"p50": 8.0, "p99": 15.0, "max": 20.0, "n": 150}, "commands_sent_per_s": 20.0,
-         "state_frames_per_s": 48.0, "loop_lateness_ms": {"p50": 0.12, "p99": 2.5, "max": 5.0},
+    cases = [
+        {"case": name, "teleop_viewers": teleop, "viser_viewers": viewers, "drive_hz": 50.0, "window_s": 20.0,
+         "latency_ms": {"p50": 6.0, "p99": 12.0, "max": 14.0, "n": 1000}, "commands_sent": 1000,
+         "commands_superseded": 0, "driver_send_late_ms": {"p50": 0.1, "p99": 1.0, "max": 2.0, "n": 1000},
+         "state_frames_per_s": 50.0, "loop_lateness_ms": {"p50": 0.12, "p99": 2.5, "max": 5.0},
          "loop_compute_ms": {"p50": 0.3, "p99": 0.9, "max": 2.0}, "loop_overruns": 0, "server_cpu_percent": 20.0,
+         "viewers_cpu_percent": 5.0 if teleop else 0.0, "driver_cpu_percent": 1.0,
          "timer_baseline_ms": {"p50": 0.15, "p99": 2.0}}
-        for n in (1, 10)
+        for name, teleop, viewers in (("driver_only", 0, 0), ("loaded", 30, 5))
     ]
     analysis = {"recording_s": 60.0, "recording_mb": 3.0, "first_analysis_s": 2.0, "analyses_alongside": 2,
                 "analysis_s": {"p50": 4.0, "max": 5.0}, "worker_pid": 1234, "same_worker_throughout": True,
                 "loop_lateness_p99_ms": {"idle": 2.0, "alongside": 3.0}, "idle": _window(2.0), "alongside": _window(3.0)}
     return {"bench": "latency", "control_rate_hz": 100.0, "control_period_ms": 10.0, "state_rate_hz": 30.0,
-            "seconds_per_level": 8.0, "cpu_count": 2, "startup_s": 5.0, "shutdown_s": 1.0, "shutdown_exit_code": 0,
-            "levels": levels, "analysis": analysis}
+            "seconds_per_case": 20.0, "target_p99_ms": 33.0, "meets_target": True, "cpu_count": 2, "startup_s": 5.0,
+            "shutdown_s": 1.0, "shutdown_exit_code": 0, "cases": cases, "analysis": analysis}
 
 
 @pytest.fixture
@@ -72,7 +75,7 @@ def bench_json(tmp_path, monkeypatch) -> Path:
     entries = {
         "kinematics": machine.run("kinematics", _kinematics_result, kinematics.figures, {"mode": "general_ackermann"}),
         "sim": machine.run("sim", _sim_result, sim.figures, {"sim_seconds_per_run": 10.0}),
-        "latency": machine.run("latency", _latency_result, latency.figures, {"viewers": [1, 10]}),
+        "latency": machine.run("latency", _latency_result, latency.figures, {"teleop_viewers": 30, "viser_viewers": 5}),
     }
     machine.merge(path, entries)
     return path
