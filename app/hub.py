@@ -1,10 +1,13 @@
 """Fan-out of the state stream to the teleop WebSocket clients, on the server's event loop.
 
-One task snapshots the control loop at state_rate_hz, serialises the state once and offers the
-text to every client. A client keeps only the newest state (a slow client skips frames instead
-of queueing them); error and hello frames queue and arrive exactly once. The control loop also
-wakes the hub after a tick that picked up a new drive request, so the driver sees its command
-in the state without waiting for the next period.
+One task snapshots the control loop, serialises the state once and offers the text to every
+client. A client keeps only the newest state (a slow client skips frames instead of queueing
+them); error and hello frames queue and arrive exactly once. The control loop wakes the hub
+after a tick that picked up a new drive request (at most once per tick), and the hub sends that
+state at once, so the driver sees its command without waiting for the next period; between
+such frames, the hub sends one state_rate_hz period after the last frame, so no client waits
+longer than a period for a state. The lease holder is offered each state first: its sender then
+runs before the viewers' on the loop, and the driver's echo does not wait for 30 viewers' sends.
 """
 
 from __future__ import annotations
@@ -23,8 +26,6 @@ log = logging.getLogger(__name__)
 
 #: Frames that may wait for one client before it counts as unresponsive.
 MAX_QUEUED = 64
-#: Shortest gap between two broadcasts, however often the hub is woken [s].
-MIN_INTERVAL = 0.005
 
 
 class ClientOverflow(RuntimeError):
@@ -111,28 +112,32 @@ class StateHub:
 
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
-        next_due = loop.time()
-        last_sent = -1.0
+        wake = self._wake
+        self._broadcast()
         while True:
-            timeout = next_due - loop.time()
-            if timeout > 0:
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self._wake.wait(), timeout)
-            self._wake.clear()
-            gap = loop.time() - last_sent
-            if gap < MIN_INTERVAL:
-                await asyncio.sleep(MIN_INTERVAL - gap)
-            if self._clients:
+            if not wake.is_set():
+                # A timer that sets the same event, not wait_for(): that made a task and a
+                # timeout per frame.
+                timer = loop.call_later(self._period, wake.set)
                 try:
-                    text = self._frames.frame(self._control.snapshot())
-                except ValueError:  # a non-finite value slipped into the state: skip the frame
-                    log.exception("state frame could not be serialised")
-                else:
-                    for client in list(self._clients.values()):
-                        client.offer_state(text)
-            now = loop.time()
-            last_sent = now
-            if now >= next_due:
-                next_due += self._period
-                if next_due <= now:
-                    next_due = now + self._period
+                    await wake.wait()
+                finally:
+                    timer.cancel()
+            wake.clear()
+            self._broadcast()
+
+    def _broadcast(self) -> None:
+        if not self._clients:
+            return
+        try:
+            text = self._frames.frame(self._control.snapshot())
+        except ValueError:  # a non-finite value slipped into the state: skip the frame
+            log.exception("state frame could not be serialised")
+            return
+        clients = list(self._clients.values())
+        for client in clients:
+            if client.controlling:
+                client.offer_state(text)
+        for client in clients:
+            if not client.controlling:
+                client.offer_state(text)
