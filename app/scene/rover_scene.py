@@ -568,7 +568,9 @@ class RoverScene:
         for client in self._server.get_clients().values():
             camera = client.camera
             with client.atomic():
-                camera.look_at = camera.look_at + delta
+                # viser's position setter moves look_at by the same offset: setting look_at too
+                # moved it twice (the view swung ahead of the rover) and cost a second
+                # orientation solve per tab, ~0.3 ms each with the GIL held.
                 camera.position = camera.position + delta
 
     # -- regions ---------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import types
 
 import msgpack
 import numpy as np
@@ -23,7 +24,7 @@ import zstandard
 import sim
 from app.control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
-from app.scene import RoverScene, format_pick
+from app.scene import RoverScene, format_pick, rover_scene
 from app.settings import Settings
 from backend.state import Phase, RoverState, WheelState
 from description.robot import urdf_path
@@ -469,6 +470,19 @@ def test_without_truth_the_rover_follows_odometry(scene, client):
         "the rover placed at the odometry pose",
     )
     assert scene.traces["truth"].total_points == 0
+
+
+def test_the_camera_follows_the_rover_keeping_its_view(server, scene, client, monkeypatch):
+    clock = [1000.0]  # the follow is rate-limited on the scene module's clock: step it by hand
+    monkeypatch.setattr(rover_scene, "time", types.SimpleNamespace(monotonic=lambda: clock[0]))
+    client.register(server)
+    camera = next(iter(server.get_clients().values())).camera
+    position, look_at = camera.position.copy(), camera.look_at.copy()
+    scene.update(make_state(truth=(0.0, 0.0, 0.285, 0.0, 0.0, 0.0)))  # where the follow starts from
+    clock[0] += 1.0
+    scene.update(make_state(truth=(1.0, 0.5, 0.285, 0.0, 0.0, 0.0)))
+    np.testing.assert_allclose(camera.position - position, (1.0, 0.5, 0.0), atol=1e-9)
+    np.testing.assert_allclose(camera.look_at - look_at, (1.0, 0.5, 0.0), atol=1e-9)
 
 
 def test_a_click_on_the_ground_picks_the_icr_and_shows_its_snap(server, scene, client, port):
