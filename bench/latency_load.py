@@ -5,8 +5,8 @@ measured is the server's, not the bench's own backlog.
 
 A teleop viewer is the teleop page's state stream (WS /api/teleop, watching); a viser viewer is
 the 3-D viewer (the /viser relay, with viser's subprotocol). Both read everything they are sent
-and parse nothing. The driver holds control and sends a drive frame at `drive_hz` [Hz] on a
-fixed schedule with a new vx [m/s] each time; a command's echo is the first state frame that
+and parse nothing. The driver holds control and sends a drive frame at `drive_hz` [Hz] (each
+send jittered about a fixed grid, see JITTER) with a new vx [m/s] each time; a command's echo is the first state frame that
 shows it or a command sent after it (a command the loop skipped because a newer one came in the
 same tick is echoed by that newer one's state).
 """
@@ -118,10 +118,10 @@ class Driver:
     async def read(self) -> None:
         try:
             async for text in self.ws:
+                now = time.perf_counter()  # before parsing: the echo ends when the frame is here
                 frame = json.loads(text)
                 if frame["type"] != "state":
                     continue
-                now = time.perf_counter()
                 self.frames += 1
                 key = round((frame["command"]["vx"] - VX_BASE) / VX_STEP)
                 if not 0 <= key < VX_CYCLE:  # a stopped rover's zero command, not one of ours
