@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 
 import numpy as np
 
+from . import kernel
 from .geometry import RoverGeometry, default_geometry
-from .inverse import ZERO_LINEAR_SPEED, ZERO_YAW_RATE, desaturate, steer_for_velocity, wheel_velocities
-from .modes import Region, get_mode
-from .projection import check_policy, project_paper, project_twist
-from .sets import ModeSet, heading_admissible, mode_set
-from .single import solve_one
+from .inverse import ZERO_LINEAR_SPEED, ZERO_YAW_RATE
+from .kernel import POLICY_CODES
+from .modes import get_mode
+from .projection import check_policy
+from .sets import mode_set
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,7 +61,31 @@ class Solution:
         )
 
 
+def _one_twist(twist) -> np.ndarray | None:
+    """The common single command, a (3,) float array or three numbers, as a (1, 3) array without
+    numpy's general conversion (the larger part of a single call's cost); None otherwise."""
+    if type(twist) is np.ndarray:
+        if twist.shape != (3,) or twist.dtype != np.float64:
+            return None
+        vx, vy, wz = twist.tolist()
+    elif type(twist) in (list, tuple) and len(twist) == 3:
+        vx, vy, wz = twist
+        if not (type(vx) in _PLAIN and type(vy) in _PLAIN and type(wz) in _PLAIN):
+            return None
+    else:
+        return None
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        return None  # the general path names the bad component
+    return np.array([[vx, vy, wz]], dtype=float)
+
+
+_PLAIN = (float, int)
+
+
 def _as_twists(twist) -> np.ndarray:
+    one = _one_twist(twist)
+    if one is not None:
+        return one
     try:
         array = np.asarray(twist, dtype=float)
     except (TypeError, ValueError):
@@ -72,18 +99,30 @@ def _as_twists(twist) -> np.ndarray:
         raise ValueError(
             f"twist must be finite; row {bad[0]} component {'vx vy wz'.split()[bad[1]]} is {array[bad[0], bad[1]]}"
         )
-    return array
+    return _kernel_ready(array)
+
+
+_NO_STEER = np.zeros((1, 4))  # the kernel only reads it
 
 
 def _as_steer(current_steer, rows: int) -> np.ndarray:
+    """(1, 4) or (rows, 4) contiguous steering angles [rad]; one row serves every command."""
     if current_steer is None:
-        return np.zeros((rows, 4))
+        return _NO_STEER
     array = np.asarray(current_steer, dtype=float)
     if array.shape not in ((4,), (rows, 4)):
         raise ValueError(f"current_steer must have shape (4,) or ({rows}, 4) [rad], got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError("current_steer must be finite [rad]")
-    return np.broadcast_to(array, (rows, 4))
+    return _kernel_ready(array.reshape(-1, 4))
+
+
+def _kernel_ready(array: np.ndarray) -> np.ndarray:
+    """C-contiguous and writeable: other layouts, and read-only arrays, are other types to numba,
+    each a compile of its own."""
+    if array.flags.c_contiguous and array.flags.writeable:
+        return array
+    return np.array(array, order="C")
 
 
 def icr_of(twist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -102,30 +141,6 @@ def icr_of(twist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return icr, is_zero, is_translation
 
 
-def _translation_region(twist: np.ndarray) -> np.ndarray:
-    heading = np.arctan2(twist[:, 1], twist[:, 0])
-    gap = np.abs(np.mod(heading + 0.5 * np.pi, np.pi) - 0.5 * np.pi)  # from straight, mod pi
-    return np.where(gap < 0.25 * np.pi, int(Region.CRAB), int(Region.SIDEWAYS))
-
-
-def evaluate_twists(twist: np.ndarray, sets: ModeSet, known_admissible: bool = False) -> tuple[np.ndarray, ...]:
-    """For (N, 3) twists: (admissible (N,) bool, region (N,) int, icr (N, 2), is_zero, is_translation).
-
-    A zero twist counts as admissible with region NONE.
-    """
-    icr, is_zero, is_translation = icr_of(twist)
-    ok = is_zero.copy()
-    region = np.full(twist.shape[0], int(Region.NONE))
-    finite = ~is_zero & ~is_translation
-    if np.any(finite):
-        ok[finite], region[finite] = sets.evaluate(icr[finite], known_admissible)
-    if np.any(is_translation):
-        moving = twist[is_translation]
-        ok[is_translation] = heading_admissible(np.arctan2(moving[:, 1], moving[:, 0]), sets.headings)
-        region[is_translation] = _translation_region(moving)
-    return ok, region, icr, is_zero, is_translation
-
-
 def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None, policy: str = "paper") -> Solution:
     """Solve body twists into the eight joint goals of one drive mode.
 
@@ -134,7 +149,7 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     command and for a wheel whose contact point is still (ICR on the wheel); zeros if None.
     policy: "paper" (nearest ICR, wz kept) or "twist" (nearest twist).
 
-    A single (3,) twist takes the plain-float path of single.py (same results, ~10x faster).
+    One pipeline for a single twist and a batch: kernel.solve_rows, compiled by numba.
 
     Edge cases: zero command -> zero speeds, steering held; ICR at infinity -> translation with
     the heading limited to the mode's bands; ICR on a wheel -> that wheel keeps its angle;
@@ -145,38 +160,26 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     check_policy(policy)
     geometry = geometry if geometry is not None else default_geometry()
     command = _as_twists(twist)
-    steer_now = _as_steer(current_steer, command.shape[0])
-    sets = mode_set(drive_mode.name, geometry)
-    if np.ndim(twist) == 1:
-        return _solve_single(drive_mode.name, policy, sets, geometry, command[0], steer_now[0])
-
-    feasible, region, icr_commanded, is_zero, is_translation = evaluate_twists(command, sets)
-    achieved = command.copy()
-    achieved[is_zero] = 0.0
-    fix = ~feasible
-    if np.any(fix):
-        if policy == "paper":
-            achieved[fix] = project_paper(command[fix], icr_commanded[fix], is_translation[fix], sets)
-        else:
-            achieved[fix] = project_twist(command[fix], sets, geometry.wheel_centre_radius)
-        region[fix] = evaluate_twists(achieved[fix], sets, known_admissible=True)[1]
-
-    velocity = wheel_velocities(achieved, geometry)
-    steer, wheel_speed = steer_for_velocity(velocity, geometry, steer_now)
-    wheel_speed, achieved, scale = desaturate(wheel_speed, achieved, geometry.max_wheel_speed)
-
-    icr, achieved_zero, _ = icr_of(achieved)
-    if np.any(achieved_zero):
-        # What the projection or desaturation left under the zero thresholds is a zero command:
-        # steering held and nothing rolls (wheels rolling at held angles would not realise it).
-        held = np.clip(steer_now, geometry.steer_limits[:, 0], geometry.steer_limits[:, 1])
-        steer = np.where(achieved_zero[:, None], held, steer)
-        wheel_speed[achieved_zero] = 0.0
-        achieved[achieved_zero] = 0.0
-    return Solution(
+    rows = command.shape[0]
+    steer_now = _as_steer(current_steer, rows)
+    table = _packed(drive_mode.name, geometry)
+    twist_out = np.empty((rows, 3))
+    icr_commanded = np.empty((rows, 2))
+    icr = np.empty((rows, 2))
+    steer = np.empty((rows, 4))
+    wheel_speed = np.empty((rows, 4))
+    feasible = np.empty(rows, dtype=bool)
+    scale = np.empty(rows)
+    region = np.empty(rows, dtype=np.int64)
+    _kernel()(table, command, steer_now, POLICY_CODES[policy], twist_out, icr_commanded, icr, steer, wheel_speed,
+              feasible, scale, region)
+    # The frozen dataclass's __init__ (one object.__setattr__ per field) costs more than the
+    # kernel on a single call; filling __dict__ builds the same object.
+    solution = object.__new__(Solution)
+    solution.__dict__.update(
         mode=drive_mode.name,
         policy=policy,
-        twist=achieved,
+        twist=twist_out,
         icr_commanded=icr_commanded,
         icr=icr,
         steer=steer,
@@ -185,22 +188,23 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
         scale=scale,
         region=region,
     )
+    return solution
 
 
-def _solve_single(mode: str, policy: str, sets: ModeSet, geometry: RoverGeometry, command, steer_now) -> Solution:
-    fields = solve_one(sets, geometry, command.tolist(), steer_now.tolist(), policy)
-    return Solution(
-        mode=mode,
-        policy=policy,
-        twist=np.array([fields["twist"]]),
-        icr_commanded=np.array([fields["icr_commanded"]]),
-        icr=np.array([fields["icr"]]),
-        steer=np.array([fields["steer"]]),
-        wheel_speed=np.array([fields["wheel_speed"]]),
-        admissible=np.array([fields["admissible"]]),
-        scale=np.array([fields["scale"]]),
-        region=np.array([fields["region"]]),
-    )
+@functools.lru_cache(maxsize=64)
+def _packed(mode: str, geometry: RoverGeometry) -> np.ndarray:
+    return kernel.pack(mode_set(mode, geometry))
+
+
+_KERNEL = None
+
+
+def _kernel():
+    """kernel.solve_rows, compiled (or loaded from numba's cache) on the first call."""
+    global _KERNEL
+    if _KERNEL is None:
+        _KERNEL = kernel.warmed_up()
+    return _KERNEL
 
 
 def admissible(mode, icr_points, geometry: RoverGeometry | None = None) -> np.ndarray:

@@ -1,0 +1,380 @@
+"""The one solve pipeline, row by row: mode test, projection, inverse kinematics, desaturation.
+
+`solve` runs every command, a single (3,) twist or an (N, 3) batch, through `solve_rows`.
+The code is plain Python over floats; numba compiles it (``cache=True``: the first call after
+an install compiles for a few seconds, later processes load the machine code from the on-disk
+cache). Without numba the same functions run as Python, correct but slower.
+
+A mode set is packed once into one float64 vector (`pack`) so a call passes one array, not
+twenty: the dispatcher's cost per argument is what a single call pays most.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+
+import numpy as np
+
+from .inverse import WHEEL_STILL_SPEED, ZERO_LINEAR_SPEED, ZERO_YAW_RATE
+from .projection import MIRROR_BIAS, TIE_TOLERANCE
+from .sets import ANGLE_TOLERANCE, INNER_MARGIN, POINT_TOLERANCE, ModeSet, s_plus
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency; this keeps the code usable without it
+    numba = None
+
+COMPILED = numba is not None
+
+
+def _jit(function):
+    if numba is None:
+        return function
+    # nogil: the sim thread and the server's threads can solve at the same time.
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+
+
+# Layout of the packed vector (indices into it).
+_WHEELS, _FIRST, _LAST, _LOW, _HIGH, _INNER = 0, 8, 16, 24, 28, 32
+_RADIUS, _CAP, _LENGTH_SCALE, _ORIGIN_ONLY, _HAS_LINE, _LINE_X, _PIECES_N, _HEADINGS_N = range(36, 44)
+_ALLOWED = 44  # 8 flags, one per Region code
+_PIECES = 52  # K rows of (ax, ay, dx, dy, length), then H rows of (lo, hi)
+#: Region codes (modes.Region), spelled out so the compiled code needs no enum.
+_NONE, _OUTER_LEFT, _OUTER_RIGHT, _INNER_CODE, _LATERAL_FRONT, _LATERAL_REAR, _CRAB, _SIDEWAYS = range(8)
+POLICY_CODES = {"paper": 0, "twist": 1}
+_HALF_PI = 0.5 * math.pi
+_QUARTER_PI = 0.25 * math.pi
+_TWO_PI = 2.0 * math.pi
+_POINT_TOLERANCE_SQUARED = POINT_TOLERANCE * POINT_TOLERANCE
+
+
+def pack(sets: ModeSet) -> np.ndarray:
+    """The mode set and its geometry as one float64 vector (layout above); do not modify it."""
+    geometry = sets.geometry
+    low = geometry.steer_limits[:, 0]
+    high = geometry.steer_limits[:, 1]
+    first = np.stack([np.cos(low + 0.5 * math.pi), np.sin(low + 0.5 * math.pi)], axis=1)
+    last = np.stack([np.cos(high + 0.5 * math.pi), np.sin(high + 0.5 * math.pi)], axis=1)
+    allowed = np.zeros(8)
+    allowed[[int(r) for r in sets.mode.finite_regions]] = 1.0
+    pieces = np.column_stack([sets.seg_start, sets.seg_dir, sets.seg_length]).reshape(-1)
+    head = [
+        geometry.wheel_positions.reshape(-1), first.reshape(-1), last.reshape(-1), low, high,
+        np.asarray(s_plus(geometry).inner_bounds, dtype=float),
+        [geometry.wheel_radius, geometry.max_wheel_speed, geometry.wheel_centre_radius,
+         float(sets.mode.origin_only), float(sets.line_x is not None),
+         sets.line_x if sets.line_x is not None else 0.0, sets.seg_start.shape[0], sets.headings.shape[0]],
+        allowed,
+    ]
+    # Left writeable: numba compiles read-only arrays as another type (a second compile).
+    return np.concatenate([np.asarray(part, dtype=float) for part in head] + [pieces, sets.headings.reshape(-1)])
+
+
+@_jit
+def _norm(x, y):
+    # sqrt of the sum, not math.hypot: within an ulp here (no overflow at these magnitudes) and
+    # several times cheaper compiled. Threshold tests use _below instead.
+    return math.sqrt(x * x + y * y)
+
+
+@_jit
+def _below(x, y, threshold):
+    """hypot(x, y) <= threshold, decided by math.hypot exactly as before (an ulp matters at the
+    threshold) but only called when both components are that small (hypot >= each of them)."""
+    if abs(x) > threshold or abs(y) > threshold:
+        return False
+    return math.hypot(x, y) <= threshold
+
+
+@_jit
+def _region_of_point(t, x, y, known_admissible):
+    """Region code of a finite ICR (NONE outside S+), as sets.classify."""
+    if not known_admissible:
+        for i in range(4):
+            wx = x - t[_WHEELS + 2 * i]
+            wy = y - t[_WHEELS + 2 * i + 1]
+            distance2 = wx * wx + wy * wy
+            if distance2 < _POINT_TOLERANCE_SQUARED:
+                continue  # an ICR on the wheel centre leaves that wheel free
+            after_first = t[_FIRST + 2 * i] * wy - t[_FIRST + 2 * i + 1] * wx
+            before_last = wx * t[_LAST + 2 * i + 1] - wy * t[_LAST + 2 * i]
+            if after_first * before_last < -ANGLE_TOLERANCE * distance2:
+                return _NONE
+    if (t[_INNER] - INNER_MARGIN <= x <= t[_INNER + 2] + INNER_MARGIN
+            and t[_INNER + 1] - INNER_MARGIN <= y <= t[_INNER + 3] + INNER_MARGIN):
+        return _INNER_CODE
+    if abs(y) >= abs(x):
+        return _OUTER_LEFT if y > 0 else _OUTER_RIGHT
+    return _LATERAL_FRONT if x > 0 else _LATERAL_REAR
+
+
+@_jit
+def _translation_region(vx, vy):
+    gap = abs((math.atan2(vy, vx) + _HALF_PI) % math.pi - _HALF_PI)  # from straight, mod pi
+    return _CRAB if gap < _QUARTER_PI else _SIDEWAYS
+
+
+@_jit
+def _heading_ok(t, vx, vy):
+    """sets.heading_admissible: the band widened by the angle tolerance on each side."""
+    beta = math.atan2(vy, vx)
+    base = _PIECES + 5 * int(t[_PIECES_N])
+    for h in range(int(t[_HEADINGS_N])):
+        lo = t[base + 2 * h]
+        hi = t[base + 2 * h + 1]
+        if math.sin(beta - lo + ANGLE_TOLERANCE) * math.sin(hi + ANGLE_TOLERANCE - beta) >= 0.0:
+            return True
+    return False
+
+
+@_jit
+def _evaluate(t, vx, vy, wz, known_admissible, icr):
+    """(admissible, region) of a twist; icr[0:2] receives its ICR (NaN if none). A zero twist
+    is admissible with region NONE; a translation is tested on the mode's heading bands."""
+    if abs(wz) > ZERO_YAW_RATE:
+        x = -vy / wz
+        y = vx / wz
+        icr[0] = x
+        icr[1] = y
+        code = _region_of_point(t, x, y, known_admissible)
+        if int(t[_PIECES_N]) == 0:
+            return False, code
+        if t[_ORIGIN_ONLY] != 0.0:
+            return _below(x, y, POINT_TOLERANCE), code
+        inside = t[_ALLOWED + code] != 0.0
+        if t[_HAS_LINE] != 0.0:
+            inside = inside and abs(x - t[_LINE_X]) <= POINT_TOLERANCE
+        return inside, code
+    icr[0] = math.nan
+    icr[1] = math.nan
+    if _below(vx, vy, ZERO_LINEAR_SPEED):
+        return True, _NONE
+    return _heading_ok(t, vx, vy), _translation_region(vx, vy)
+
+
+@_jit
+def _nearest_velocity(t, vx, vy):
+    """The velocity kept along the nearest admissible heading: as it is inside a band, else its
+    part along the nearest band end; no headings: zero."""
+    count = int(t[_HEADINGS_N])
+    if count == 0:
+        return 0.0, 0.0
+    base = _PIECES + 5 * int(t[_PIECES_N])
+    beta = math.atan2(vy, vx)
+    for h in range(count):
+        lo = t[base + 2 * h]
+        if (beta - lo) % math.pi <= (t[base + 2 * h + 1] - lo) + 1e-12:
+            return vx, vy
+    target = 0.0
+    best_gap = math.inf
+    for e in range(2 * count):  # interval ends; the first nearest wins
+        end = t[base + e]
+        gap = abs((beta - end + _HALF_PI) % math.pi - _HALF_PI)
+        if gap < best_gap:
+            best_gap = gap
+            target = end
+    ux = math.cos(target)
+    uy = math.sin(target)
+    along = vx * ux + vy * uy
+    return along * ux, along * uy
+
+
+@_jit
+def _nearest_point(t, x, y, wz, scratch):
+    """Nearest point of the mode's finite set to (x, y) (policy "paper", see projection): the
+    clamped foot on each boundary piece; ties (TIE_TOLERANCE) go to forward motion, then to
+    the ICR ahead, then to the first piece. scratch: (K,) work space."""
+    count = int(t[_PIECES_N])
+    nearest = math.inf
+    for k in range(count):
+        j = _PIECES + 5 * k
+        along = min(max((x - t[j]) * t[j + 2] + (y - t[j + 1]) * t[j + 3], 0.0), t[j + 4])
+        ex = x - (t[j] + along * t[j + 2])
+        ey = y - (t[j + 1] + along * t[j + 3])
+        distance2 = ex * ex + ey * ey
+        scratch[k] = distance2
+        nearest = min(nearest, distance2)
+    limit = nearest + TIE_TOLERANCE * (1.0 + x * x + y * y)
+    best_key, best_x, best_y = -1, x, y
+    for k in range(count):
+        if scratch[k] <= limit:  # the nearest, and pieces tied with it: rebuild their feet
+            j = _PIECES + 5 * k
+            along = min(max((x - t[j]) * t[j + 2] + (y - t[j + 1]) * t[j + 3], 0.0), t[j + 4])
+            fx = t[j] + along * t[j + 2]
+            fy = t[j + 1] + along * t[j + 3]
+            key = 2 * (wz * fy > 0.0) + (fx > 0.0)
+            if key > best_key:
+                best_key, best_x, best_y = key, fx, fy
+    return best_x, best_y
+
+
+@_jit
+def _project_twist(t, vx, vy, wz):
+    """Policy "twist" (see projection): the admissible twist nearest in ||(vx, vy, L wz)||. Candidates are visited by kind (t = 0, t = length, t*), then by piece,
+    so exact ties between mirror-image pieces resolve the same way as before."""
+    scale_l = t[_LENGTH_SCALE]
+    cz = wz * scale_l
+    best_gain = 0.0
+    bx, by, bz = 0.0, 0.0, 0.0
+    count = int(t[_PIECES_N])
+    for kind in range(3):
+        for k in range(count):
+            j = _PIECES + 5 * k
+            ax, ay, dx, dy, length = t[j], t[j + 1], t[j + 2], t[j + 3], t[j + 4]
+            p = ay * ay + ax * ax + scale_l * scale_l
+            q = ay * dy + ax * dx
+            s = dy * dy + dx * dx
+            u = vx * ay - vy * ax + cz * scale_l
+            v = vx * dy - vy * dx
+            if kind == 0:
+                along = 0.0
+            elif kind == 1:
+                along = length if math.isfinite(length) else 0.0
+            else:
+                denominator = v * q - u * s
+                t_star = (u * q - v * p) / denominator if abs(denominator) > 1e-15 else 0.0
+                along = min(max(t_star, 0.0), length)
+            projection = u + v * along
+            gain = projection * projection / (p + 2.0 * q * along + s * along * along)
+            if projection > 0.0:
+                gain *= 1.0 + MIRROR_BIAS
+            if gain > best_gain:
+                best_gain = gain
+                bx, by, bz = ay + along * dy, -(ax + along * dx), scale_l
+    if int(t[_HEADINGS_N]) > 0:
+        hx, hy = _nearest_velocity(t, vx, vy)
+        gain = (hx * hx + hy * hy) * (1.0 + MIRROR_BIAS)
+        if gain > best_gain:
+            bx, by, bz = hx, hy, 0.0
+    norm2 = bx * bx + by * by + bz * bz
+    if norm2 <= 0.0:
+        return 0.0, 0.0, 0.0
+    factor = (vx * bx + vy * by + cz * bz) / norm2
+    return factor * bx, factor * by, factor * bz / scale_l
+
+
+@_jit
+def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_icr, out_steer, out_speed,
+               out_admissible, out_scale, out_region):
+    """Solve every row of twist (N, 3) [m/s, m/s, rad/s] into the out_* arrays (N rows each).
+
+    t: pack(mode set). steer_now: (N, 4) or (1, 4) present steering [rad], the one row then
+    serving every command. policy: POLICY_CODES value. The steps and tolerances are those
+    described in solve.solve.
+    """
+    one_steer = steer_now.shape[0] == 1
+    icr = np.empty(2)
+    scratch = np.empty(int(t[_PIECES_N]))
+    for row in range(twist.shape[0]):
+        vx, vy, wz = twist[row, 0], twist[row, 1], twist[row, 2]
+        srow = 0 if one_steer else row
+        feasible, region = _evaluate(t, vx, vy, wz, False, icr)
+        out_icr_commanded[row, 0] = icr[0]
+        out_icr_commanded[row, 1] = icr[1]
+        is_turning = abs(wz) > ZERO_YAW_RATE
+        is_zero = not is_turning and _below(vx, vy, ZERO_LINEAR_SPEED)
+        if is_zero:
+            vx, vy, wz = 0.0, 0.0, 0.0
+        if not feasible:
+            if policy == 1:
+                vx, vy, wz = _project_twist(t, vx, vy, wz)
+            elif not is_turning or int(t[_PIECES_N]) == 0:
+                # a translation, or a mode that only translates: wz is dropped
+                vx, vy = _nearest_velocity(t, vx, vy)
+                wz = 0.0
+            else:
+                qx, qy = _nearest_point(t, out_icr_commanded[row, 0], out_icr_commanded[row, 1], wz, scratch)
+                vx, vy = wz * qy, -wz * qx
+            region = _evaluate(t, vx, vy, wz, True, icr)[1]
+        out_admissible[row] = feasible
+        out_region[row] = region
+
+        # Inverse kinematics: each wheel along its contact-point velocity, inside its range.
+        peak = 0.0
+        for i in range(4):
+            lo = t[_LOW + i]
+            hi = t[_HIGH + i]
+            wvx = vx - wz * t[_WHEELS + 2 * i + 1]
+            wvy = vy + wz * t[_WHEELS + 2 * i]
+            if abs(wvx) < WHEEL_STILL_SPEED and abs(wvy) < WHEEL_STILL_SPEED and math.hypot(wvx, wvy) < WHEEL_STILL_SPEED:
+                # a still wheel keeps its angle (hypot decides, as before, at the threshold)
+                out_steer[row, i] = min(max(steer_now[srow, i], lo), hi)
+                out_speed[row, i] = 0.0
+                continue
+            # (angle - lo) mod 2 pi with one wrap: angle in [-pi, pi] and lo in (-pi, 0] (the
+            # geometry's rule), so this is np.mod's result without its cost.
+            turn = math.atan2(wvy, wvx) - lo
+            if turn < 0.0:
+                turn += _TWO_PI
+            elif turn >= _TWO_PI:
+                turn -= _TWO_PI
+            forwards = turn < math.pi  # else the wheel points the other way and runs backwards
+            offset = turn if forwards else turn - math.pi
+            span = hi - lo
+            if offset > span:  # past the range: the nearer end (see inverse.steer_for_velocity)
+                if math.pi - offset < offset - span:
+                    offset = 0.0
+                    forwards = not forwards
+                else:
+                    offset = span
+            out_steer[row, i] = min(max(lo + offset, lo), hi)
+            magnitude = _norm(wvx, wvy)
+            speed = (magnitude if forwards else -magnitude) / t[_RADIUS]
+            out_speed[row, i] = speed
+            peak = max(peak, abs(speed))
+
+        # Desaturation: one factor on the four speeds and the twist.
+        scale = t[_CAP] / peak if peak > t[_CAP] else 1.0
+        if scale != 1.0:
+            for i in range(4):
+                out_speed[row, i] *= scale
+            vx, vy, wz = vx * scale, vy * scale, wz * scale
+        out_scale[row] = scale
+        if abs(wz) > ZERO_YAW_RATE:
+            out_icr[row, 0] = -vy / wz
+            out_icr[row, 1] = vx / wz
+        else:
+            out_icr[row, 0] = math.nan
+            out_icr[row, 1] = math.nan
+            if _below(vx, vy, ZERO_LINEAR_SPEED):
+                # What projection or desaturation left under the zero thresholds is a zero
+                # command: steering held, nothing rolls (rolling at held angles realises nothing).
+                vx, vy, wz = 0.0, 0.0, 0.0
+                for i in range(4):
+                    out_steer[row, i] = min(max(steer_now[srow, i], t[_LOW + i]), t[_HIGH + i])
+                    out_speed[row, i] = 0.0
+        out_twist[row, 0] = vx
+        out_twist[row, 1] = vy
+        out_twist[row, 2] = wz
+
+
+def _lock_path() -> str:
+    return os.path.join(tempfile.gettempdir(), f"archimede-kinematics-numba-{os.getuid() if hasattr(os, 'getuid') else 0}.lock")
+
+
+def warmed_up():
+    """solve_rows, compiled or loaded from numba's on-disk cache.
+
+    The first process compiles (seconds) under an exclusive file lock; processes starting at
+    the same time (parallel test workers) wait for it and then load its cache instead of each
+    compiling too.
+    """
+    if numba is None:
+        return solve_rows
+    rows = np.zeros((1, 3))
+    args = (np.zeros(_PIECES), rows, np.zeros((1, 4)), 0, np.empty((1, 3)), np.empty((1, 2)), np.empty((1, 2)),
+            np.empty((1, 4)), np.empty((1, 4)), np.empty(1, dtype=bool), np.empty(1), np.empty(1, dtype=np.int64))
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: compile without the lock
+        solve_rows(*args)
+        return solve_rows
+    with open(_lock_path(), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            solve_rows(*args)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return solve_rows
