@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import math
+import os
+import threading
 
 import numpy as np
 
@@ -171,8 +174,8 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     feasible = np.empty(rows, dtype=bool)
     scale = np.empty(rows)
     region = np.empty(rows, dtype=np.int64)
-    _kernel()(table, command, steer_now, POLICY_CODES[policy], twist_out, icr_commanded, icr, steer, wheel_speed,
-              feasible, scale, region)
+    _run_kernel(table, command, steer_now, POLICY_CODES[policy],
+                (twist_out, icr_commanded, icr, steer, wheel_speed, feasible, scale, region))
     # The frozen dataclass's __init__ (one object.__setattr__ per field) costs more than the
     # kernel on a single call; filling __dict__ builds the same object.
     solution = object.__new__(Solution)
@@ -189,6 +192,50 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
         region=region,
     )
     return solution
+
+
+#: A batch of at least this many rows is split into one slice per core, solved on threads at
+#: once: rows are independent and the compiled kernel releases the GIL. Below it a thread
+#: hand-off costs more than it saves (a 10^4 batch takes about 2 ms on one core).
+PARALLEL_ROWS = 20_000
+#: Most threads one batch uses.
+MAX_THREADS = 4
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _threads() -> int:
+    return max(1, min(MAX_THREADS, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=_threads(), thread_name_prefix="kinematics")
+        return _POOL
+
+
+def _run_kernel(table: np.ndarray, command: np.ndarray, steer_now: np.ndarray, policy_code: int,
+                outputs: tuple[np.ndarray, ...]) -> None:
+    """kernel.solve_rows over all rows; large batches in row slices on threads (same results:
+    every row is solved on its own). Row slices of C-contiguous arrays are C-contiguous, so no
+    slice needs a compile of its own."""
+    solve_rows = _kernel()
+    rows = command.shape[0]
+    threads = _threads() if kernel.COMPILED and rows >= PARALLEL_ROWS else 1
+    if threads == 1:
+        solve_rows(table, command, steer_now, policy_code, *outputs)
+        return
+    one_steer = steer_now.shape[0] == 1
+    bounds = np.linspace(0, rows, threads + 1).astype(int)
+
+    def part(lo: int, hi: int) -> None:
+        steer_part = steer_now if one_steer else steer_now[lo:hi]
+        solve_rows(table, command[lo:hi], steer_part, policy_code, *(out[lo:hi] for out in outputs))
+
+    for done in [_pool().submit(part, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]:
+        done.result()
 
 
 @functools.lru_cache(maxsize=64)
