@@ -1,7 +1,8 @@
 """`archimede campaign slope_sweep --ray ADDRESS` on a real Ray head, every service on loopback.
 
 The head runs in a temporary HOME and temp dir with token authentication (a token generated for
-it), started and stopped by the `ray` command line as a cluster operator would. Two facts from
+it), started by the `ray` command line as a cluster operator would, and stopped by signalling its own
+session only. Two facts from
 STACK_NOTES.md make it loopback-only: RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 in the environment of
 `ray start` and of the driver (else Ray swaps 127.0.0.1 for the machine's outward address), and
 --node-ip-address=127.0.0.1.
@@ -13,11 +14,15 @@ import csv
 import ipaddress
 import json
 import os
+import queue
 import shutil
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -76,18 +81,64 @@ def ray_head():
     assert (home / ".ray" / "auth_token").is_file(), token.stderr
     port = _free_port()
     before = _listening()
-    started = subprocess.run(
-        [str(ray_bin), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+    # In the foreground (--block) and in a session of its own, so that the teardown stops this
+    # head's processes and no others: `ray stop --force` would stop every Ray process of the
+    # user, a developer's own clusters included.
+    head = subprocess.Popen(
+        [str(ray_bin), "start", "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
          "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={home / 't'}"],
-        env=env, capture_output=True, text=True, timeout=RAY_COMMAND_TIMEOUT,
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
     )
     try:
-        assert started.returncode == 0, started.stdout[-2000:] + started.stderr[-2000:]
+        _wait_started(head)
         opened = _listening() - before
         yield f"127.0.0.1:{port}", env, opened, archimede_bin
     finally:
-        subprocess.run([str(ray_bin), "stop", "--force"], env=env, capture_output=True, timeout=RAY_COMMAND_TIMEOUT)
+        _stop_session(head)
         shutil.rmtree(home, ignore_errors=True)
+
+
+def _wait_started(head: subprocess.Popen) -> None:
+    """Read the head's output until it says its runtime started; fail with that output if it
+    exits first or the deadline passes."""
+    seen: list[str] = []
+    lines: queue.Queue[str | None] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in head.stdout] + [lines.put(None)], daemon=True).start()
+    end = time.monotonic() + RAY_COMMAND_TIMEOUT
+    while True:
+        try:
+            line = lines.get(timeout=max(0.0, end - time.monotonic()))
+        except queue.Empty:
+            raise AssertionError("ray start --head did not start within the deadline:\n" + "".join(seen[-40:])) from None
+        if line is None:
+            raise AssertionError(f"ray start --head exited {head.wait()}:\n" + "".join(seen[-40:]))
+        seen.append(line)
+        if "Ray runtime started" in line:
+            return
+
+
+#: How long the head's session may take over SIGTERM before SIGKILL [s]. `ray start --block`
+#: shuts down gracefully in about 33 s here; nothing of a throwaway test head needs saving.
+STOP_GRACE = 3.0
+
+
+def _stop_session(head: subprocess.Popen) -> None:
+    """SIGTERM to the head's session (the `ray start` process and every Ray process it
+    started), SIGKILL to all of it after STOP_GRACE."""
+    for sig, grace in ((signal.SIGTERM, STOP_GRACE), (signal.SIGKILL, RAY_COMMAND_TIMEOUT)):
+        try:
+            os.killpg(head.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            head.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            continue
+    head.wait()
+    try:  # what the head started may outlive it: the whole session goes
+        os.killpg(head.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
 
 
 def test_the_ray_head_listens_on_loopback_only(ray_head):
