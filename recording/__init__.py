@@ -6,7 +6,7 @@ channels in CDR for Foxglove's panels, and the project's JSON channels, which to
 every RoverState field. A crash loses at most the last flush period (1 s by default).
 
 - recording.schemas: the topics, ROS 2 message definitions and JSON schemas;
-- recording.cdr: the ROS 2 CDR encoding of the standard messages;
+- recording.cdr: the ROS 2 CDR encoding of the standard messages (mcap_ros2's encoder);
 - recording.encoders: one RoverState as the messages of every channel;
 - recording.writer: SessionRecorder, the queue and writer thread behind the control loop;
 - recording.catalogue: file names, the listing and the look-up of a recording by name;

@@ -1,133 +1,90 @@
-"""The standard channels' messages in ROS 2's wire format, little-endian CDR (XCDR1), written by
-hand for the few fixed layouts the recorder needs.
+"""The standard channels' messages in ROS 2's wire format (little-endian CDR), encoded by
+mcap_ros2's encoder from the same message definitions the recording's schemas carry.
 
 geometry_msgs/msg/PoseStamped, TwistStamped, nav_msgs/msg/Odometry, sensor_msgs/msg/JointState and
 tf2_msgs/msg/TFMessage; poses as (x, y, z, qx, qy, qz, qw) [m, unit quaternion], twists
 [m/s, rad/s], stamps as (sec, nanosec).
+
+The library's encoder is generic (about 13 us for a JointState against 2 us for the hand-packed
+structs this module used to hold, measured side by side); at the recorder's rates that is under
+1 % of a core in its writer thread, and one encoder for every ROS 2 message is worth it.
 """
 
 from __future__ import annotations
 
 import functools
-import struct
+from collections.abc import Callable
 
-_U32 = struct.Struct("<I")
-_STAMP = struct.Struct("<iI")
-_F64 = {n: struct.Struct(f"<{n}d") for n in (6, 7, 42, 43)}  # twist, pose, with covariance
-#: Little-endian plain CDR (XCDR1) encapsulation header.
-_CDR_HEADER = b"\x00\x01\x00\x00"
-_ZERO_COVARIANCE = (0.0,) * 36
+from mcap_ros2._dynamic import serialize_dynamic
+
+from .schemas import ros2_full_name, ros2_msgdef
+
+_ZERO_COVARIANCE = [0.0] * 36
 
 
-class CdrWriter:
-    """Builds one little-endian CDR message (the ROS 2 wire format) field by field.
+@functools.cache
+def _encoder(short_name: str) -> Callable[[dict], bytes]:
+    """mcap_ros2's encoder of the message `short_name` ("geometry_msgs/PoseStamped")."""
+    full_name = ros2_full_name(short_name)
+    return serialize_dynamic(full_name, ros2_msgdef(short_name))[full_name]
 
-    Alignment is relative to the end of the 4-byte encapsulation header, as CDR requires: each
-    primitive starts at a multiple of its size. The message layouts are fixed, so packing runs
-    of fields with precompiled structs costs a fraction of a generic schema-driven encoder,
-    which matters in a thread that shares the interpreter with the control loop.
-    """
 
-    __slots__ = ("buffer",)
+def _header(sec: int, nanosec: int, frame_id: str) -> dict:
+    return {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame_id}
 
-    def __init__(self) -> None:
-        self.buffer = bytearray(_CDR_HEADER)
 
-    def _align(self, size: int) -> None:
-        pad = (-(len(self.buffer) - 4)) % size
-        if pad:
-            self.buffer += b"\x00" * pad
+def _pose(pose7) -> dict:
+    x, y, z, qx, qy, qz, qw = pose7
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}
 
-    def uint32(self, value: int) -> None:
-        self._align(4)
-        self.buffer += _U32.pack(value)
 
-    def stamp(self, sec: int, nanosec: int) -> None:
-        self._align(4)
-        self.buffer += _STAMP.pack(sec, nanosec)
-
-    def string(self, text: str) -> None:
-        data = text.encode()
-        self.uint32(len(data) + 1)
-        self.buffer += data + b"\x00"
-
-    def strings(self, texts) -> None:
-        self.uint32(len(texts))
-        for text in texts:
-            self.string(text)
-
-    def float64s(self, values) -> None:
-        """A fixed run of float64 fields (struct members or a fixed-size array)."""
-        self._align(8)
-        packer = _F64.get(len(values))
-        self.buffer += packer.pack(*values) if packer is not None else struct.pack(f"<{len(values)}d", *values)
-
-    def float64_sequence(self, values) -> None:
-        self.uint32(len(values))
-        if values:
-            self.float64s(values)
-
-    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
-        self.stamp(sec, nanosec)
-        self.string(frame_id)
-
-    def bytes(self) -> bytes:
-        return bytes(self.buffer)
+def _twist(twist6) -> dict:
+    vx, vy, vz, wx, wy, wz = twist6
+    return {"linear": {"x": vx, "y": vy, "z": vz}, "angular": {"x": wx, "y": wy, "z": wz}}
 
 
 def encode_pose_stamped(sec: int, nanosec: int, frame_id: str, pose7) -> bytes:
     """geometry_msgs/msg/PoseStamped; pose7 = (x, y, z, qx, qy, qz, qw)."""
-    w = CdrWriter()
-    w.header(sec, nanosec, frame_id)
-    w.float64s(pose7)
-    return w.bytes()
+    return _encoder("geometry_msgs/PoseStamped")({"header": _header(sec, nanosec, frame_id), "pose": _pose(pose7)})
 
 
 def encode_twist_stamped(sec: int, nanosec: int, frame_id: str, vx: float, vy: float, wz: float) -> bytes:
     """geometry_msgs/msg/TwistStamped of a planar body twist [m/s, m/s, rad/s]."""
-    w = CdrWriter()
-    w.header(sec, nanosec, frame_id)
-    w.float64s((vx, vy, 0.0, 0.0, 0.0, wz))
-    return w.bytes()
+    message = {"header": _header(sec, nanosec, frame_id), "twist": _twist((vx, vy, 0.0, 0.0, 0.0, wz))}
+    return _encoder("geometry_msgs/TwistStamped")(message)
 
 
 def encode_odometry(sec: int, nanosec: int, frame_id: str, child_frame_id: str, pose7, twist6) -> bytes:
     """nav_msgs/msg/Odometry with zero covariances; twist6 = (vx, vy, vz, wx, wy, wz) body frame."""
-    w = CdrWriter()
-    w.header(sec, nanosec, frame_id)
-    w.string(child_frame_id)
-    w.float64s(tuple(pose7) + _ZERO_COVARIANCE)
-    w.float64s(tuple(twist6) + _ZERO_COVARIANCE)
-    return w.bytes()
-
-
-@functools.lru_cache(maxsize=16)
-def _joint_state_prefix(frame_id: str, names: tuple[str, ...]) -> bytes:
-    # The frame id and joint names follow the fixed 8-byte stamp, so their bytes (padding
-    # included) are the same in every message of a channel: build them once.
-    w = CdrWriter()
-    w.header(0, 0, frame_id)
-    w.strings(names)
-    return bytes(w.buffer[len(_CDR_HEADER) + _STAMP.size :])
+    message = {
+        "header": _header(sec, nanosec, frame_id),
+        "child_frame_id": child_frame_id,
+        "pose": {"pose": _pose(pose7), "covariance": _ZERO_COVARIANCE},
+        "twist": {"twist": _twist(twist6), "covariance": _ZERO_COVARIANCE},
+    }
+    return _encoder("nav_msgs/Odometry")(message)
 
 
 def encode_joint_state(sec: int, nanosec: int, frame_id: str, names, position, velocity, effort=()) -> bytes:
     """sensor_msgs/msg/JointState."""
-    w = CdrWriter()
-    w.stamp(sec, nanosec)
-    w.buffer += _joint_state_prefix(frame_id, tuple(names))
-    w.float64_sequence(position)
-    w.float64_sequence(velocity)
-    w.float64_sequence(effort)
-    return w.bytes()
+    message = {
+        "header": _header(sec, nanosec, frame_id),
+        "name": list(names),
+        "position": list(position),
+        "velocity": list(velocity),
+        "effort": list(effort),
+    }
+    return _encoder("sensor_msgs/JointState")(message)
 
 
 def encode_tf(sec: int, nanosec: int, frame_id: str, children: list[tuple[str, tuple]]) -> bytes:
     """tf2_msgs/msg/TFMessage: one TransformStamped from frame_id to each (child, pose7)."""
-    w = CdrWriter()
-    w.uint32(len(children))
+    transforms = []
     for child, pose7 in children:
-        w.header(sec, nanosec, frame_id)
-        w.string(child)
-        w.float64s(pose7)
-    return w.bytes()
+        x, y, z, qx, qy, qz, qw = pose7
+        transforms.append({
+            "header": _header(sec, nanosec, frame_id),
+            "child_frame_id": child,
+            "transform": {"translation": {"x": x, "y": y, "z": z}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}},
+        })
+    return _encoder("tf2_msgs/TFMessage")({"transforms": transforms})
