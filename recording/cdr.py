@@ -15,7 +15,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 
-from mcap_ros2._dynamic import serialize_dynamic
+from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 
 from .schemas import ros2_full_name, ros2_msgdef
 
@@ -88,3 +88,21 @@ def encode_tf(sec: int, nanosec: int, frame_id: str, children: list[tuple[str, t
             "transform": {"translation": {"x": x, "y": y, "z": z}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}},
         })
     return _encoder("tf2_msgs/TFMessage")({"transforms": transforms})
+
+
+@functools.cache
+def _decoder(short_name: str) -> Callable[[bytes], object]:
+    """mcap_ros2's decoder of the message `short_name` ("geometry_msgs/Twist")."""
+    full_name = ros2_full_name(short_name)
+    return generate_dynamic(full_name, ros2_msgdef(short_name))[full_name]
+
+
+def decode_twist(payload: bytes) -> tuple[float, float, float, float, float, float]:
+    """geometry_msgs/msg/Twist from CDR as (vx, vy, vz, wx, wy, wz) [m/s, rad/s]; ValueError for
+    bytes that are not one."""
+    try:
+        message = _decoder("geometry_msgs/Twist")(payload)
+        linear, angular = message.linear, message.angular
+        return (linear.x, linear.y, linear.z, angular.x, angular.y, angular.z)
+    except Exception as error:  # the library raises struct and index errors on short input
+        raise ValueError(f"not a CDR geometry_msgs/msg/Twist ({len(payload)} bytes): {error}") from None

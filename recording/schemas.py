@@ -26,6 +26,10 @@ Units: SI, radians; wheel order FL, FR, RL, RR; REP-103 frames.
 
 from __future__ import annotations
 
+import dataclasses
+import json
+from collections.abc import Iterator
+
 from backend.interface import WHEEL_NAMES
 
 #: Recording format tag, stored in the session metadata.
@@ -225,3 +229,24 @@ PROJECT_CHANNELS: dict[str, tuple[str, dict]] = {
 
 #: The project channels a tick needs to be rebuilt as a RoverState.
 STATE_TOPICS = tuple(PROJECT_CHANNELS)
+
+
+@dataclasses.dataclass(frozen=True)
+class ChannelSpec:
+    """One channel as any sink declares it (the MCAP writer, the live Foxglove server): topic,
+    message encoding ("json" or "cdr"), schema name, schema encoding ("jsonschema" or "ros2msg")
+    and the schema's bytes."""
+
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+
+
+def channel_specs() -> Iterator[ChannelSpec]:
+    """Every channel a recording holds, project channels first (the order of the encoders)."""
+    for topic, (name, schema) in PROJECT_CHANNELS.items():
+        yield ChannelSpec(topic, "json", name, "jsonschema", json.dumps(schema).encode())
+    for topic, short in STANDARD_CHANNELS.items():
+        yield ChannelSpec(topic, "cdr", ros2_full_name(short), "ros2msg", ros2_msgdef(short).encode())

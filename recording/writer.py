@@ -25,7 +25,7 @@ from kinematics import RoverGeometry
 from .catalogue import RecordingInfo, list_recordings, new_recording_path, recording_info, recording_path
 from .encoders import StateEncoders
 from .errors import RecordingError
-from .schemas import FORMAT, PROJECT_CHANNELS, STANDARD_CHANNELS, ros2_full_name, ros2_msgdef
+from .schemas import FORMAT, channel_specs
 
 log = logging.getLogger(__name__)
 
@@ -291,17 +291,12 @@ class SessionRecorder:
                 handle.close()
 
     def _register(self, writer) -> dict[str, int]:
-        from mcap.well_known import MessageEncoding, SchemaEncoding
-
         channels: dict[str, int] = {}
-        for topic, (name, schema) in PROJECT_CHANNELS.items():
-            schema_id = writer.register_schema(name, SchemaEncoding.JSONSchema, json.dumps(schema).encode())
-            channels[topic] = writer.register_channel(topic, MessageEncoding.JSON, schema_id)
         schema_ids: dict[str, int] = {}
-        for topic, short in STANDARD_CHANNELS.items():
-            if short not in schema_ids:
-                schema_ids[short] = writer.register_schema(ros2_full_name(short), SchemaEncoding.ROS2, ros2_msgdef(short).encode())
-            channels[topic] = writer.register_channel(topic, MessageEncoding.CDR, schema_ids[short])
+        for spec in channel_specs():
+            if spec.schema_name not in schema_ids:
+                schema_ids[spec.schema_name] = writer.register_schema(spec.schema_name, spec.schema_encoding, spec.schema_data)
+            channels[spec.topic] = writer.register_channel(spec.topic, spec.message_encoding, schema_ids[spec.schema_name])
         return channels
 
     def _flush(self, writer, handle) -> None:
