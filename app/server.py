@@ -32,6 +32,7 @@ from backend.jsonable import plain
 from . import relay
 from .api import openapi
 from .api.routes import ROUTERS, analysis, estop, recordings, replay, teleop
+from .foxglove_live import FoxgloveBridge
 from .guard import HostOriginGuard
 from .page import PageFiles, frontend_dir
 from .hub import StateHub
@@ -188,9 +189,16 @@ def create_app(settings: Settings, backend_factory: BackendFactory | None = None
         app.state.runtime = runtime
         app.state.hub = hub
         hub.start()
+        foxglove = None
         try:
+            if settings.foxglove.foxglove_port is not None:
+                foxglove = FoxgloveBridge(settings, runtime.control, runtime.geometry)
+                await asyncio.to_thread(foxglove.start)
+                print(f"Archimede Foxglove: {foxglove.url()}", flush=True)  # tests read the port here
             yield
         finally:
+            if foxglove is not None:
+                await asyncio.to_thread(foxglove.stop)
             await hub.stop()
             await asyncio.to_thread(runtime.stop)
 

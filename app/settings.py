@@ -1,5 +1,5 @@
 """Server settings, grouped by concern: one pydantic-settings class `Settings` of nested models
-(server, control, traces, rover, sim, link, recording), read from CLI flags, ARCHIMEDE_*
+(server, control, traces, rover, sim, link, recording, foxglove), read from CLI flags, ARCHIMEDE_*
 variables and an optional TOML file, in that order of precedence. Validators refuse unsafe
 configurations.
 
@@ -272,6 +272,37 @@ class RecordingSettings(_Group):
     )
 
 
+class FoxgloveSettings(_Group):
+    """The live Foxglove WebSocket server (off unless a port is given): the recording's channels
+    live, and a /cmd_vel Twist that drives under the web page's rules (app.foxglove)."""
+
+    foxglove_port: Annotated[int | None, Flag("--foxglove-port")] = Field(
+        None,
+        ge=0,
+        le=65535,
+        description="TCP port of the Foxglove WebSocket server on the bound host; 0 picks a free one "
+        "(announced at start); none: no Foxglove server",
+    )
+    foxglove_allowed_origins: Annotated[list[str], Flag("--foxglove-allowed-origin", "SCHEME://HOST[:PORT]")] = Field(
+        default_factory=list,
+        description="More web page origins that may open the Foxglove socket, such as https://app.foxglove.dev "
+        "(Foxglove's web app); the allowed_origins entries count too",
+    )
+    foxglove_rate_hz: float = Field(
+        30.0, ge=1.0, le=400.0, description="Rate of the live Foxglove messages, at most the control rate [Hz]"
+    )
+
+    @field_validator("foxglove_allowed_origins", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: object) -> object:
+        return [part for part in value.split(",") if part.strip()] if isinstance(value, str) else value
+
+    @field_validator("foxglove_allowed_origins")
+    @classmethod
+    def _valid_origins(cls, value: list[str]) -> list[str]:
+        return list(dict.fromkeys(normalize_origin(entry) for entry in value))
+
+
 class Settings(BaseSettings):
     """Everything `archimede serve` needs, one nested model per concern. Each field is named
     once outside Python (ARCHIMEDE_<NAME>, a flat TOML key or keyword): see the module doc."""
@@ -288,6 +319,7 @@ class Settings(BaseSettings):
     sim: SimSettings = Field(default_factory=SimSettings)
     link: LinkSettings = Field(default_factory=LinkSettings)
     recording: RecordingSettings = Field(default_factory=RecordingSettings)
+    foxglove: FoxgloveSettings = Field(default_factory=FoxgloveSettings)
 
     @classmethod
     def settings_customise_sources(cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings):

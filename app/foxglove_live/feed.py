@@ -1,0 +1,115 @@
+"""The recording's channels, live: a private Foxglove SDK server on 127.0.0.1 and the thread that
+publishes the control loop's states on it.
+
+The channels are the recording's own (recording.schemas.channel_specs) and every payload comes
+from the recording's encoder (recording.encoders.StateEncoders): a live session and its MCAP file
+hold the same topics, schemas and bytes, so a Foxglove layout made on one opens the other. The
+SDK's typed channels (foxglove.channels) would be a second description of the same messages in
+protobuf, kept apart from the recording's; its raw channels take our schema and bytes as they are.
+
+The control loop only hands over a reference: its tick hook stores the latest RoverState once per
+publishing period (`due` is the hook's `wanted` check, so the other ticks build no state) and
+wakes the thread, which encodes and logs. A slow encoder loses intermediate states, never the
+loop's time. Log times [ns]: the wall clock at the feed's first state plus RoverState.time, as a
+recording stamps them.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import foxglove
+
+from backend.state import RoverState
+from kinematics import RoverGeometry
+from recording.encoders import StateEncoders
+from recording.schemas import channel_specs
+
+log = logging.getLogger(__name__)
+
+#: How long stop() waits for the publishing thread [s].
+STOP_TIMEOUT = 2.0
+
+
+class LiveFeed:
+    """Publishes RoverStates at `rate_hz` [Hz] on a Foxglove SDK server bound to 127.0.0.1 on a
+    free port (`port` once started). The server has no client publishing: commands go through
+    the relay (app.foxglove_live.relay), never to this port."""
+
+    def __init__(self, geometry: RoverGeometry, rate_hz: float, name: str = "Archimede teleop") -> None:
+        if not (isinstance(rate_hz, (int, float)) and rate_hz > 0):
+            raise ValueError(f"rate_hz must be a positive number [Hz], got {rate_hz!r}")
+        self._period = 1.0 / rate_hz
+        self._name = name
+        self._encoders = StateEncoders(geometry)
+        self._context = foxglove.Context()  # our channels only, not the SDK's global ones
+        self._channels: dict[str, foxglove.Channel] = {}
+        self._server: foxglove.WebSocketServer | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._latest: RoverState | None = None
+        self._next_due = 0.0  # monotonic [s]
+        self._offset_ns: int | None = None
+        self.published = 0  # states published so far
+
+    @property
+    def port(self) -> int | None:
+        return None if self._server is None else self._server.port
+
+    def start(self) -> None:
+        for spec in channel_specs():
+            schema = foxglove.Schema(name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data)
+            self._channels[spec.topic] = foxglove.Channel(
+                spec.topic, schema=schema, message_encoding=spec.message_encoding, context=self._context
+            )
+        self._server = foxglove.start_server(name=self._name, host="127.0.0.1", port=0, context=self._context)
+        self._thread = threading.Thread(target=self._run, name="foxglove-feed", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(STOP_TIMEOUT)
+            self._thread = None
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+        for channel in self._channels.values():
+            channel.close()
+        self._channels.clear()
+
+    # -- the control loop's side: cheap, never blocks ------------------------------------------
+    def due(self) -> bool:
+        """The tick hook's `wanted`: True once per publishing period."""
+        return time.monotonic() >= self._next_due
+
+    def offer(self, state: RoverState) -> None:
+        """The tick hook: keep `state` as the latest and wake the publishing thread."""
+        self._latest = state
+        self._next_due = time.monotonic() + self._period
+        self._wake.set()
+
+    # -- the publishing thread -------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait()
+            self._wake.clear()
+            state, self._latest = self._latest, None
+            if state is None or self._stop.is_set():
+                continue
+            try:
+                self._publish(state)
+            except Exception:  # a state that cannot be encoded must not end the feed
+                log.exception("foxglove feed: could not publish a state")
+
+    def _publish(self, state: RoverState) -> None:
+        if self._offset_ns is None:
+            self._offset_ns = time.time_ns() - round(state.time * 1e9)
+        stamp_ns = self._offset_ns + round(state.time * 1e9)
+        for topic, payload in self._encoders.messages(state, stamp_ns):
+            self._channels[topic].log(payload, log_time=stamp_ns)
+        self.published += 1
