@@ -50,7 +50,8 @@ class LiveFeed:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake = threading.Event()
-        self._latest: RoverState | None = None
+        self._latest: RoverState | None = None  # written by the loop thread only
+        self._last: RoverState | None = None  # the last one published (the feed thread's)
         self._next_due = 0.0  # monotonic [s]
         self._offset_ns: int | None = None
         self.published = 0  # states published so far
@@ -98,9 +99,10 @@ class LiveFeed:
         while not self._stop.is_set():
             self._wake.wait()
             self._wake.clear()
-            state, self._latest = self._latest, None
-            if state is None or self._stop.is_set():
+            state = self._latest
+            if state is None or state is self._last or self._stop.is_set():
                 continue
+            self._last = state
             try:
                 self._publish(state)
             except Exception:  # a state that cannot be encoded must not end the feed

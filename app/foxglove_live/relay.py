@@ -125,9 +125,13 @@ class _Sender:
     def status(self, level: int, message: str) -> None:
         """Queue a protocol `status` message (level 0 info, 1 warning, 2 error)."""
         text = json.dumps({"op": "status", "level": level, "message": message})
-        task = asyncio.get_running_loop().create_task(self.send(text))
+        task = asyncio.get_running_loop().create_task(self._send_quietly(text))
         self._pending.add(task)
         task.add_done_callback(self._pending.discard)
+
+    async def _send_quietly(self, text: str) -> None:
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the client has gone
+            await self.send(text)
 
 
 def with_client_publish(text: str) -> str:

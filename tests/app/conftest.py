@@ -38,6 +38,7 @@ class ServerProcess:
     proc: subprocess.Popen
     url: str  # http://127.0.0.1:PORT/
     stderr_lines: list[str]
+    stdout_lines: list[str] = dataclasses.field(default_factory=list)  # up to the URL line
 
     @property
     def ws_url(self) -> str:
@@ -90,14 +91,16 @@ def start_server(*args: str, env: dict | None = None) -> ServerProcess:
     threading.Thread(target=lambda: stderr_lines.extend(proc.stderr), daemon=True).start()
     end = time.monotonic() + START_DEADLINE
     url = None
+    stdout_lines: list[str] = []
     while url is None:
         if proc.poll() is not None or time.monotonic() > end:
             proc.kill()
             raise RuntimeError(f"server did not start (exit {proc.poll()}): {''.join(stderr_lines)}")
         with contextlib.suppress(queue.Empty):
-            match = re.search(r"http://127\.0\.0\.1:\d+/", lines.get(timeout=0.5))
+            stdout_lines.append(lines.get(timeout=0.5))
+            match = re.search(r"http://127\.0\.0\.1:\d+/", stdout_lines[-1])
             url = match.group(0) if match else None
-    server = ServerProcess(proc, url, stderr_lines)
+    server = ServerProcess(proc, url, stderr_lines, stdout_lines)
     while True:
         with contextlib.suppress(httpx.HTTPError):
             if httpx.get(url + "api/health", timeout=5.0).json()["status"] == "ok":
