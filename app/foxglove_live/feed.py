@@ -10,7 +10,8 @@ protobuf, kept apart from the recording's; its raw channels take our schema and 
 The control loop only hands over a reference: its tick hook stores the latest RoverState once per
 publishing period (`due` is the hook's `wanted` check, so the other ticks build no state) and
 wakes the thread, which encodes and logs. A slow encoder loses intermediate states, never the
-loop's time. Log times [ns]: the wall clock at the feed's first state plus RoverState.time, as a
+loop's time. The live-only /archimede/regions (app.foxglove_live.regions) rides along: the
+mode's ICR set on a mode change and every REGIONS_REPEAT_S, the ICRs with every state. Log times [ns]: the wall clock at the feed's first state plus RoverState.time, as a
 recording stamps them.
 """
 
@@ -21,16 +22,22 @@ import threading
 import time
 
 import foxglove
+from foxglove.channels import SceneUpdateChannel
 
 from backend.state import RoverState
 from kinematics import RoverGeometry
 from recording.encoders import StateEncoders
 from recording.schemas import channel_specs
 
+from .regions import REGIONS_TOPIC, RegionScene
+
 log = logging.getLogger(__name__)
 
 #: How long stop() waits for the publishing thread [s].
 STOP_TIMEOUT = 2.0
+#: The mode's ICR set is sent again this often [s] besides on a mode change: the SDK keeps no
+#: last message for a client that subscribes later.
+REGIONS_REPEAT_S = 1.0
 
 
 class LiveFeed:
@@ -44,6 +51,9 @@ class LiveFeed:
         self._period = 1.0 / rate_hz
         self._name = name
         self._encoders = StateEncoders(geometry)
+        self._regions = RegionScene(geometry)
+        self._regions_channel: SceneUpdateChannel | None = None
+        self._regions_sent: tuple[str, float] | None = None  # (mode, monotonic time [s])
         self._context = foxglove.Context()  # our channels only, not the SDK's global ones
         self._channels: dict[str, foxglove.Channel] = {}
         self._server: foxglove.WebSocketServer | None = None
@@ -66,6 +76,7 @@ class LiveFeed:
             self._channels[spec.topic] = foxglove.Channel(
                 spec.topic, schema=schema, message_encoding=spec.message_encoding, context=self._context
             )
+        self._regions_channel = SceneUpdateChannel(REGIONS_TOPIC, context=self._context)
         self._server = foxglove.start_server(name=self._name, host="127.0.0.1", port=0, context=self._context)
         self._thread = threading.Thread(target=self._run, name="foxglove-feed", daemon=True)
         self._thread.start()
@@ -82,6 +93,9 @@ class LiveFeed:
         for channel in self._channels.values():
             channel.close()
         self._channels.clear()
+        if self._regions_channel is not None:
+            self._regions_channel.close()
+            self._regions_channel = None
 
     # -- the control loop's side: cheap, never blocks ------------------------------------------
     def due(self) -> bool:
@@ -114,4 +128,9 @@ class LiveFeed:
         stamp_ns = self._offset_ns + round(state.time * 1e9)
         for topic, payload in self._encoders.messages(state, stamp_ns):
             self._channels[topic].log(payload, log_time=stamp_ns)
+        now = time.monotonic()
+        if self._regions_sent is None or self._regions_sent[0] != state.mode or now - self._regions_sent[1] >= REGIONS_REPEAT_S:
+            self._regions_channel.log(self._regions.regions(state.mode, stamp_ns), log_time=stamp_ns)
+            self._regions_sent = (state.mode, now)
+        self._regions_channel.log(self._regions.icrs(state, stamp_ns), log_time=stamp_ns)
         self.published += 1

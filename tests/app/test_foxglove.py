@@ -10,6 +10,7 @@ Waits are conditions with deadlines; nothing sleeps to synchronise.
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import json
 import queue
@@ -187,9 +188,9 @@ def test_the_recording_channels_are_advertised_with_their_schemas(fox, client_fa
     assert "clientPublish" in client.server_info["capabilities"]
     assert {"json", "cdr"} <= set(client.server_info["supportedEncodings"])
     specs = {spec.topic: spec for spec in channel_specs()}
-    assert set(client.channels) == set(specs)
-    for topic, channel in client.channels.items():
-        spec = specs[topic]
+    assert set(client.channels) == set(specs) | {"/archimede/regions"}  # the one live-only channel
+    for topic, spec in specs.items():
+        channel = client.channels[topic]
         assert (channel["encoding"], channel["schemaName"], channel["schemaEncoding"]) == (
             spec.message_encoding, spec.schema_name, spec.schema_encoding,
         ), topic
@@ -339,3 +340,39 @@ def test_publishing_needs_the_token(fox_guarded, restore_server, client_factory)
 def test_a_configured_foxglove_origin_connects(fox_guarded, client_factory):
     client = client_factory(fox_guarded, headers={"Origin": "https://app.foxglove.dev"}, query=f"?token={TOKEN}")
     assert "/archimede/drive" in client.channels
+
+
+def _protobuf_class(channel: dict):
+    """The message class of a protobuf channel, from its advertised FileDescriptorSet alone."""
+    descriptor_pb2 = pytest.importorskip("google.protobuf.descriptor_pb2")
+    from google.protobuf import descriptor_pool, message_factory
+
+    files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+    pool = descriptor_pool.DescriptorPool()
+    for file in files.file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+
+
+def test_the_mode_s_icr_set_is_a_scene_update(fox, client_factory):
+    client = client_factory(fox)
+    channel = client.channels["/archimede/regions"]
+    assert (channel["encoding"], channel["schemaName"], channel["schemaEncoding"]) == (
+        "protobuf", "foxglove.SceneUpdate", "protobuf",
+    )
+    scene_update = _protobuf_class(channel)
+    with fox.client() as http:
+        assert http.put("api/mode", json={"mode": "parallel"}).status_code == 200
+    client.subscribe({1: "/archimede/regions"})
+    seen: dict[str, object] = {}
+    end = time.monotonic() + DEADLINE
+    while "regions" not in seen or "icr" not in seen:
+        assert time.monotonic() < end, f"only {sorted(seen)} seen within {DEADLINE} s"
+        _, _, payload = client.data()
+        for entity in scene_update.FromString(payload).entities:
+            if entity.id == "icr" or {kv.key: kv.value for kv in entity.metadata}.get("mode") == "parallel":
+                seen[entity.id] = entity
+    regions = seen["regions"]
+    assert regions.frame_id == "base_link" and regions.frame_locked
+    assert regions.triangles and all(len(t.points) % 3 == 0 and t.points for t in regions.triangles)
+    assert regions.triangles[0].pose.position.z < 0.0  # on the ground, below base_link
