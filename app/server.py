@@ -32,7 +32,7 @@ from backend.jsonable import plain
 from . import relay
 from .api import openapi
 from .api.routes import ROUTERS, analysis, estop, recordings, replay, teleop
-from .foxglove_live import FoxgloveBridge
+from .foxglove_live import FoxgloveBridge, bind_socket
 from .guard import HostOriginGuard
 from .page import PageFiles, frontend_dir
 from .hub import StateHub
@@ -170,11 +170,18 @@ class HttpOnly:
         await self.app(scope, receive, send)
 
 
-def create_app(settings: Settings, backend_factory: BackendFactory | None = None, *, port: int | None = None) -> FastAPI:
+def create_app(
+    settings: Settings,
+    backend_factory: BackendFactory | None = None,
+    *,
+    port: int | None = None,
+    foxglove_socket: socket.socket | None = None,
+) -> FastAPI:
     """The application. Its lifespan starts the runtime (backend, control loop, viser, scene) off
-    the event loop, then the state hub; shutdown runs in reverse. `port` is the TCP port the
-    server bound (default settings.server.port; required when that is 0): the Host and Origin guard
-    compares it."""
+    the event loop, then the state hub and the Foxglove server when settings.foxglove has a port
+    (on `foxglove_socket` when that is already bound); shutdown runs in reverse. `port` is the TCP
+    port the server bound (default settings.server.port; required when that is 0): the Host and
+    Origin guard compares it."""
     bound_port = settings.server.port if port is None else port
     if bound_port == 0:
         raise ValueError(
@@ -192,7 +199,7 @@ def create_app(settings: Settings, backend_factory: BackendFactory | None = None
         foxglove = None
         try:
             if settings.foxglove.foxglove_port is not None:
-                foxglove = FoxgloveBridge(settings, runtime.control, runtime.geometry)
+                foxglove = FoxgloveBridge(settings, runtime.control, runtime.geometry, foxglove_socket)
                 await asyncio.to_thread(foxglove.start)
                 print(f"Archimede Foxglove: {foxglove.url()}", flush=True)  # tests read the port here
             yield
@@ -315,8 +322,18 @@ def serve(settings: Settings, backend_factory: BackendFactory | None = None) -> 
         print(f"archimede serve: cannot bind {where}: {error.strerror}", file=sys.stderr)
         return 1
     port = sock.getsockname()[1]
+    foxglove_socket = None
+    if settings.foxglove.foxglove_port is not None:
+        # Bound before anything starts, so a busy port is one line and exit status 1, as for --port.
+        try:
+            foxglove_socket = bind_socket(settings.server.host, settings.foxglove.foxglove_port)
+        except OSError as error:
+            sock.close()
+            where = f"{settings.server.host}:{settings.foxglove.foxglove_port}"
+            print(f"archimede serve: cannot bind the Foxglove port {where}: {error.strerror}", file=sys.stderr)
+            return 1
     config = uvicorn.Config(
-        create_app(settings, backend_factory, port=port),
+        create_app(settings, backend_factory, port=port, foxglove_socket=foxglove_socket),
         log_level="warning",
         ws_per_message_deflate=False,
         timeout_graceful_shutdown=GRACEFUL_SHUTDOWN,

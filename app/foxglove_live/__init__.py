@@ -13,5 +13,6 @@ from __future__ import annotations
 
 from .bridge import FoxgloveBridge
 from .commands import COMMAND_TOPIC
+from .relay import bind_socket
 
-__all__ = ["COMMAND_TOPIC", "FoxgloveBridge"]
+__all__ = ["COMMAND_TOPIC", "FoxgloveBridge", "bind_socket"]

@@ -4,6 +4,7 @@ in that order and stopped in reverse."""
 from __future__ import annotations
 
 import logging
+import socket
 
 from app.control import ControlLoop
 from app.guard import HostOriginGuard
@@ -11,21 +12,25 @@ from app.settings import Settings
 from kinematics import RoverGeometry
 
 from .feed import LiveFeed
-from .relay import FoxgloveRelay, RelayServer
+from .relay import FoxgloveRelay, RelayServer, bind_socket
 
 log = logging.getLogger(__name__)
 
 
 class FoxgloveBridge:
-    """The Foxglove server of settings.foxglove (its port must be set) for `control`."""
+    """The Foxglove server of settings.foxglove (its port must be set) for `control`; `sock`, when
+    given, is the public port already bound (bind_socket), else start() binds it."""
 
-    def __init__(self, settings: Settings, control: ControlLoop, geometry: RoverGeometry) -> None:
+    def __init__(
+        self, settings: Settings, control: ControlLoop, geometry: RoverGeometry, sock: socket.socket | None = None
+    ) -> None:
         if settings.foxglove.foxglove_port is None:
             raise ValueError("FoxgloveBridge needs settings.foxglove.foxglove_port (0 picks a free one)")
         self.settings = settings
         self.control = control
         self.feed = LiveFeed(geometry, min(settings.foxglove.foxglove_rate_hz, settings.control.control_rate_hz))
         self.relay: RelayServer | None = None
+        self._sock = sock
 
     @property
     def port(self) -> int | None:
@@ -41,7 +46,8 @@ class FoxgloveBridge:
         try:
             self.feed.start()
             self.control.add_tick_hook(self.feed.offer, wanted=self.feed.due)
-            self.relay = RelayServer(self._guarded_relay, self.settings.server.host, self.settings.foxglove.foxglove_port)
+            sock = self._sock or bind_socket(self.settings.server.host, self.settings.foxglove.foxglove_port)
+            self.relay = RelayServer(self._guarded_relay, sock)
             self.relay.start()
         except BaseException:
             self.stop()

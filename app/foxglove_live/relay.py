@@ -196,30 +196,34 @@ async def _pump(websocket: WebSocket, upstream, session: CommandSession, sender:
             await websocket.close()
 
 
-class RelayServer:
-    """uvicorn serving `make_app(bound_port)` on host:port (0: a free port) in its own thread."""
+def bind_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to host:port (0: a free port), not yet listening; OSError when the
+    port cannot be bound."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    # IPPROTO_TCP named, so asyncio sets TCP_NODELAY on the connections (see app.server).
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    return sock
 
-    def __init__(self, make_app: Callable[[int], object], host: str, port: int) -> None:
+
+class RelayServer:
+    """uvicorn serving `make_app(bound_port)` on `sock` (bind_socket) in its own thread."""
+
+    def __init__(self, make_app: Callable[[int], object], sock: socket.socket) -> None:
         self._make_app = make_app
-        self._host = host
-        self._port = port
-        self.port: int | None = None
+        self._sock = sock
+        self.port: int = sock.getsockname()[1]
         self._server: uvicorn.Server | None = None
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
-        """Bind and serve; OSError when the port cannot be bound, RuntimeError when uvicorn does
-        not start within START_TIMEOUT."""
-        family = socket.AF_INET6 if ":" in self._host else socket.AF_INET
-        # IPPROTO_TCP named, so asyncio sets TCP_NODELAY on the connections (see app.server).
-        sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            sock.bind((self._host, self._port))
-        except OSError:
-            sock.close()
-            raise
-        self.port = sock.getsockname()[1]
+        """Serve; RuntimeError when uvicorn does not start within START_TIMEOUT."""
+        sock = self._sock
         config = uvicorn.Config(
             self._make_app(self.port),
             log_level="warning",
@@ -236,7 +240,7 @@ class RelayServer:
         while not self._server.started:
             if not self._thread.is_alive() or time.monotonic() > end:
                 self.stop()
-                raise RuntimeError(f"the Foxglove relay did not start on {self._host}:{self.port}")
+                raise RuntimeError(f"the Foxglove relay did not start on port {self.port}")
             time.sleep(_POLL)  # poll interval of the readiness loop above
 
     def stop(self) -> None:
@@ -246,3 +250,4 @@ class RelayServer:
             self._thread.join(START_TIMEOUT)
             self._thread = None
         self._server = None
+        self._sock.close()

@@ -17,6 +17,8 @@ import queue
 import re
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
 
@@ -376,3 +378,15 @@ def test_the_mode_s_icr_set_is_a_scene_update(fox, client_factory):
     assert regions.frame_id == "base_link" and regions.frame_locked
     assert regions.triangles and all(len(t.points) % 3 == 0 and t.points for t in regions.triangles)
     assert regions.triangles[0].pose.position.z < 0.0  # on the ground, below base_link
+
+
+def test_a_busy_foxglove_port_is_one_line_and_exit_status_1():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        done = subprocess.run(
+            [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--foxglove-port", str(taken.getsockname()[1])],
+            capture_output=True, text=True, timeout=120,
+        )
+    assert done.returncode == 1
+    assert "cannot bind the Foxglove port" in done.stderr and "Traceback" not in done.stderr
