@@ -5,25 +5,27 @@ docs/bench.json) the results, the machine and the calibrations go into that file
 
 The defaults keep the whole run to a few minutes on 2 cores: kinematics as `bench kinematics`,
 sim as `bench sim` (10 simulated seconds per run, best of 3, and `scenario all`), latency with
-1, 10 and 30 viewers for 8 s each and the analysis case on a 60 s recording. A bench that fails
-is recorded with its error (the file then says the last run of it failed) and the exit status
-is 1.
+1, 10 and 30 viewers for 8 s each and the analysis case on a 60 s recording, page with 5 cold
+loads and their warm reloads. A bench that fails is recorded with its error (the file then says
+the last run of it failed) and the exit status is 1. A bench this machine cannot run (page
+without chromium) is skipped with the reason, and the file keeps its last figures.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import traceback
 from pathlib import Path
 
 from bench import machine
 
-NAMES = ("kinematics", "sim", "latency")
+NAMES = ("kinematics", "sim", "latency", "page")
 
 
 def _plan(args) -> dict:
-    from bench import kinematics, latency, sim
+    from bench import kinematics, latency, page, sim
 
     viewers = [int(v) for v in args.latency_viewers.split(",")]
     return {
@@ -34,6 +36,7 @@ def _plan(args) -> dict:
         "latency": (lambda: latency.measure(viewers, args.latency_seconds, 20.0, args.analysis_s), latency.figures,
                     {"viewers": viewers, "seconds_per_level": args.latency_seconds, "drive_hz": 20.0,
                      "analysis_recording_s": args.analysis_s}),
+        "page": (lambda: page.measure(args.page_repeat), page.figures, {"repeat": args.page_repeat}),
     }
 
 
@@ -46,14 +49,15 @@ def main(argv=None) -> int:
     parser.add_argument("--latency-viewers", default="1,10,30", help="comma-separated viewer counts")
     parser.add_argument("--latency-seconds", type=float, default=8.0, help="measurement window per level [s]")
     parser.add_argument("--analysis-s", type=float, default=60.0, help="recording length of the analysis case; 0 skips it")
+    parser.add_argument("--page-repeat", type=int, default=5, help="cold page loads (each then reloaded warm)")
     machine.add_json_option(parser)
     args = parser.parse_args(argv)
     names = [name for name in args.only.split(",") if name]
     unknown = sorted(set(names) - set(NAMES))
     if unknown:
         parser.error(f"unknown bench(es) {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
-    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 600):
-        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 600]")
+    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 600 and args.page_repeat >= 1):
+        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 600], --page-repeat >= 1")
     if not (args.analysis_s == 0 or 3.0 <= args.analysis_s <= 600):
         parser.error("--analysis-s must be 0 (skip) or in [3, 600] s")
 
@@ -64,6 +68,9 @@ def main(argv=None) -> int:
         measure, figures, settings = plan[name]
         try:
             entries[name] = machine.run(name, measure, figures, settings)
+        except machine.Unavailable as reason:
+            print(f"bench {name}: skipped: {reason}", file=sys.stderr, flush=True)
+            continue
         except Exception as error:  # recorded, not hidden: the file says this bench's last run failed
             traceback.print_exc()
             failed.append(name)
@@ -71,7 +78,7 @@ def main(argv=None) -> int:
                              "calibration": machine.calibration(), "figures": [], "result": None}
         print(json.dumps({"bench": name, **({"error": entries[name]["error"]} if name in failed else entries[name]["result"])}),
               flush=True)
-    if args.json:
+    if args.json and entries:
         machine.merge(Path(args.json), entries, machine_)
     return 1 if failed else 0
 

@@ -254,7 +254,12 @@ def run(name: str, measure: Callable[[], dict], figures: Callable[[dict], list[d
 
 
 #: The order benches appear in the file (and the README's calibration table): `bench all`'s.
-ORDER = ("kinematics", "sim", "latency")
+ORDER = ("kinematics", "sim", "latency", "page")
+
+
+class Unavailable(RuntimeError):
+    """A bench cannot run on this machine (a browser or package is missing); the message says
+    what to install. `bench all` skips it and keeps its last figures."""
 
 
 def _order(name: str) -> tuple[int, str]:

@@ -6,7 +6,7 @@ Only what lies between a pair of marker comments is replaced,
     ... generated, do not edit ...
     <!-- bench:end NAME -->
 
-with NAME one of BLOCKS (machine, kinematics, sim, latency); the prose around them is left as it
+with NAME one of BLOCKS (machine, kinematics, sim, latency, page); the prose around them is left as it
 is. The output depends on the JSON file alone, so a second run changes nothing. `--check` exits 1
 if the README is not what the JSON gives (and writes nothing).
 """
@@ -19,7 +19,9 @@ import re
 import sys
 from pathlib import Path
 
-BLOCKS = ("machine", "kinematics", "sim", "latency")
+from bench import page
+
+BLOCKS = ("machine", "kinematics", "sim", "latency", "page")
 _MARKER = re.compile(r"<!-- bench:(begin|end) ([A-Za-z0-9_-]+) -->")
 _CALIBRATION_LABELS = {
     "python_loop": ("pure-Python integer loop", "iterations/s"),
@@ -186,6 +188,35 @@ def _latency_table(entry: dict) -> list[str]:
     return lines
 
 
+def _page_table(entry: dict) -> list[str]:
+    result = entry["result"]
+    lines = [
+        f"{result['repeat']} cold loads, each in a freshly launched browser (no caches), each followed by a warm "
+        f"reload; times from the navigation's start; server start-up {result['server_startup_s']:g} s.",
+        "",
+        "| load | first state shown p50 / max | viewer panel drawn p50 / max | rover drawn p50 / max | "
+        "received over HTTP | over the viewer's socket |",
+        "|---|---|---|---|---|---|",
+    ]
+    for load, label in (("cold", "cold"), ("warm", "warm reload")):
+        figures = result[load]
+        cells = [f"{_number(figures[key]['p50'])} / {_number(figures[key]['max'])} s"
+                 for key in ("state_s", "panel_s", "rover_s")]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {_number(figures['http_bytes'] / 1e3)} kB | "
+                     f"{_number(figures['viewer_ws_bytes'] / 1e3)} kB |")
+    breakdown = result["cold"]["breakdown_s"]
+    steps = [f"{what} {_number(breakdown[key])} s" for key, what in page.BREAKDOWN if breakdown.get(key) is not None]
+    target = result["target_panel_s"]
+    lines += [
+        "",
+        "Cold load, p50 of each step: " + "; ".join(steps) + ".",
+        "",
+        f"Target: the viewer's panel drawn within {target:g} s of page open (cold p50): "
+        f"{'met' if result['meets_target'] else 'not met'}.",
+    ]
+    return lines
+
+
 def render_block(name: str, data: dict) -> str:
     """The generated text of block `name` from the bench JSON `data`, without markers."""
     if name not in BLOCKS:
@@ -202,6 +233,8 @@ def render_block(name: str, data: dict) -> str:
         lines += _sim_table(entry)
     elif name == "latency":
         lines += _latency_table(entry)
+    elif name == "page":
+        lines += _page_table(entry)
     else:
         lines += _figure_table(entry["figures"])
     return "\n".join(lines)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bench import kinematics, latency, machine, readme, sim
+from bench import kinematics, latency, machine, page, readme, sim
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -64,6 +64,20 @@ def _latency_result() -> dict:
             "levels": levels, "analysis": analysis}
 
 
+def _load_result(state: float, panel: float, rover: float, http_bytes: int) -> dict:
+    return {"state_s": {"p50": state, "max": state + 0.1, "all": [state]},
+            "panel_s": {"p50": panel, "max": panel + 0.2, "all": [panel]},
+            "rover_s": {"p50": rover, "max": rover + 0.3, "all": [rover]},
+            "http_bytes": http_bytes, "viewer_html_bytes": http_bytes - 70_000, "viewer_ws_bytes": 27_000,
+            "breakdown_s": {key: 0.1 * i for i, (key, _what) in enumerate(page.BREAKDOWN)}}
+
+
+def _page_result() -> dict:
+    return {"bench": "page", "python": "3.11.7", "repeat": 5, "server_startup_s": 1.0,
+            "cold": _load_result(0.25, 1.0, 1.5, 760_000), "warm": _load_result(0.15, 0.8, 1.2, 5_000),
+            "target_panel_s": page.TARGET_PANEL_S, "meets_target": True}
+
+
 @pytest.fixture
 def bench_json(tmp_path, monkeypatch) -> Path:
     """A docs/bench.json-like file written by the real run()/merge() with synthetic results."""
@@ -73,6 +87,7 @@ def bench_json(tmp_path, monkeypatch) -> Path:
         "kinematics": machine.run("kinematics", _kinematics_result, kinematics.figures, {"mode": "general_ackermann"}),
         "sim": machine.run("sim", _sim_result, sim.figures, {"sim_seconds_per_run": 10.0}),
         "latency": machine.run("latency", _latency_result, latency.figures, {"viewers": [1, 10]}),
+        "page": machine.run("page", _page_result, page.figures, {"repeat": 5}),
     }
     machine.merge(path, entries)
     return path
@@ -107,6 +122,9 @@ Prose between the blocks stays. 77x is hand-written here and stays too.
 old
 <!-- bench:end latency -->
 
+<!-- bench:begin page -->
+<!-- bench:end page -->
+
 ## After
 
 The end.
@@ -139,7 +157,7 @@ def test_the_json_has_the_machine_the_calibration_and_each_bench(bench_json):
     assert m["numpy"] and m["pybullet"]
     for key in ("python_loop", "numpy_small", "numpy_matmul"):
         assert data["calibration"][key] > 0
-    assert list(data["benches"]) == ["kinematics", "sim", "latency"]
+    assert list(data["benches"]) == ["kinematics", "sim", "latency", "page"]
     for name, entry in data["benches"].items():
         assert {"started", "duration_s", "load_average_start", "load_average_end", "machine_cpu", "calibration",
                 "settings", "figures", "result"} <= entry.keys(), name
@@ -153,6 +171,7 @@ def test_the_json_has_the_machine_the_calibration_and_each_bench(bench_json):
     assert costs["single_call_us"]["cost"] == pytest.approx(25e-6 * CALIBRATION["python_loop"], rel=1e-2)
     assert costs["twists_per_s_N1000"]["cost"] == pytest.approx(CALIBRATION["numpy_small"] / 700_000, rel=1e-2)
     assert not any("cost" in item for item in data["benches"]["latency"]["figures"])
+    assert not any("cost" in item for item in data["benches"]["page"]["figures"])
 
 
 def test_the_real_calibration_and_machine_have_their_fields():
@@ -167,7 +186,7 @@ def test_the_real_calibration_and_machine_have_their_fields():
 def test_merge_keeps_other_benches_of_the_same_machine_only(bench_json, monkeypatch):
     entry = json.loads(bench_json.read_text())["benches"]["sim"]
     same = machine.merge(bench_json, {"sim": entry})
-    assert list(same["benches"]) == ["kinematics", "sim", "latency"]
+    assert list(same["benches"]) == ["kinematics", "sim", "latency", "page"]
     other = dict(machine.machine(), cpu_model="another CPU")
     fresh = machine.merge(bench_json, {"sim": entry}, other)
     assert list(fresh["benches"]) == ["sim"] and fresh["machine"]["cpu_model"] == "another CPU"
@@ -180,9 +199,18 @@ def test_the_generator_replaces_only_between_markers_and_is_idempotent(bench_jso
     assert readme.rewrite(once, data) == once
     assert "stale machine line" not in once and "| old | table |" not in once
     assert data["machine"]["cpu_model"] in once and data["machine"]["pybullet"] in once
-    for name in ("kinematics", "sim", "latency"):
+    for name in ("kinematics", "sim", "latency", "page"):
         assert f"Last run of `archimede bench {name}`" in once
     assert "77x is hand-written here and stays too." in once
+
+
+def test_the_page_block_has_both_loads_the_steps_and_the_target(bench_json):
+    block = readme.render_block("page", json.loads(bench_json.read_text()))
+    assert "| cold | 0.25 / 0.35 s | 1 / 1.2 s | 1.5 / 1.8 s | 760 kB | 27 kB |" in block
+    assert "| warm reload | 0.15 / 0.25 s | 0.8 / 1 s | 1.2 / 1.5 s | 5 kB | 27 kB |" in block
+    for _key, what in page.BREAKDOWN:
+        assert what in block
+    assert f"within {page.TARGET_PANEL_S:g} s of page open (cold p50): met" in block
 
 
 def test_missing_and_failed_benches_say_so(bench_json):
@@ -225,3 +253,14 @@ def test_the_committed_readme_is_what_the_committed_bench_json_gives():
         pytest.skip("no docs/bench.json")
     text = (ROOT / "README.md").read_text()
     assert readme.rewrite(text, json.loads(path.read_text())) == text, "run `make bench` (or python -m bench.readme)"
+
+
+def test_bench_all_skips_the_page_bench_without_chromium_and_keeps_the_file(tmp_path, monkeypatch, capsys):
+    from bench import all as bench_all
+
+    monkeypatch.setattr(machine, "calibration", lambda repeat=machine.CALIBRATION_REPEAT: dict(CALIBRATION))
+    monkeypatch.setattr(page, "CHROMIUM", tmp_path / "no-chromium")
+    path = tmp_path / "bench.json"
+    assert bench_all.main(["--only", "page", "--json", str(path)]) == 0
+    assert "bench page: skipped:" in capsys.readouterr().err
+    assert not path.exists()

@@ -21,16 +21,9 @@ from pathlib import Path
 import httpx
 import pytest
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+# Where Debian's chromium is and the flags it needs here: one home, shared with `archimede bench page`.
+from bench.page import CHROMIUM, CHROMIUM_ARGS, VIEWPORT
+
 #: Generous bounds on waiting [s]; a healthy run meets them far sooner. Software WebGL makes the
 #: browser slow on two cores, so these are about liveness, never about speed.
 START_DEADLINE = 90.0
@@ -38,7 +31,6 @@ DEADLINE = 30.0
 #: Pause between two polls of a condition [s]: a poll interval, not a synchronisation. Without
 #: it wait_state would ask /api/state back to back and take CPU from the server and the browser.
 POLL_S = 0.02
-VIEWPORT = {"width": 1440, "height": 900}
 _URL_LINE = re.compile(r"Archimede teleop: (http://127\.0\.0\.1:\d+/)")
 
 
