@@ -26,7 +26,8 @@ line in the viewer's folder, added when viser registers it; a click that misses 
 told to that tab.
 
 Modules: geometry (pure numpy/shapely: ground plane, click rays, polygon fills, fans, axle
-lines, the height-field mesh, a mode's drawable pieces), style (colours and sizes), traces
+lines, the height-field mesh, a mode's drawable pieces), style (colours and sizes), lighting
+(the lights, no environment map, the rover's matte materials: why, in its docstring), traces
 (chunked polylines), joints (URDF joint frames in closed form), rover_scene (RoverScene, the
 nodes), panel (ScenePanel, the viewer's GUI folder and each tab's click-to-drive line).
 """

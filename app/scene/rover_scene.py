@@ -45,6 +45,7 @@ from .geometry import (
     region_parts,
 )
 from .joints import JointPoser
+from .lighting import light_scene, matte_materials
 from .panel import ScenePanel
 from .style import (
     AXLE_COLOUR,
@@ -139,6 +140,7 @@ class RoverScene:
 
         scene = self._scene
         scene.set_up_direction("+z")
+        light_scene(scene)
         server.initial_camera.position = CAMERA_OFFSET
         server.initial_camera.look_at = (0.0, 0.0, 0.1)
         self.grid = scene.add_grid(
@@ -166,6 +168,7 @@ class RoverScene:
         )
         #: Height of base_link above the model's lowest point at the zero configuration [m].
         self.base_height = float(-model.scene.bounds[0][2]) if model.scene is not None else 0.0
+        matte_materials(model)
         self.urdf = ViserUrdf(server, model, root_node_name="/rover")
         self._joint_source = self._joint_sources(self.urdf.get_actuated_joint_names())
         self._cfg = [0.0] * len(self._joint_source)

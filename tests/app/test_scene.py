@@ -9,6 +9,7 @@ The scene is driven by synthetic RoverState snapshots and a fake ControlPort tha
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 
@@ -80,6 +81,7 @@ class SceneMirror:
         self.gui: dict[str, dict] = {}
         self.gui_updates: dict[str, int] = {}
         self.notifications: list[dict] = []
+        self.environment: dict | None = None  # the last EnvironmentMapMessage
         self.replayed = False
 
     def close(self) -> None:
@@ -105,6 +107,8 @@ class SceneMirror:
             self.gui.pop(message["uuid"], None)
         elif kind == "NotificationShowMessage":
             self.notifications.append(dict(message["props"]))
+        elif kind == "EnvironmentMapMessage":
+            self.environment = message
         elif kind == "RemoveSceneNodeMessage":
             self.nodes.pop(name, None)
         elif "props" in message and name is not None:
@@ -269,6 +273,31 @@ def test_named_nodes_exist_for_a_new_client(scene, client):
     assert any(name.startswith("/rover/visual/") for name in client.nodes)
     pieces = client.under("/regions/symmetric_ackermann")
     assert {client.nodes[p]["type"] for p in pieces} <= {"MeshMessage", "LineSegmentsMessage", "IcosphereMessage"}
+
+
+def _glb_materials(glb: bytes) -> list[dict]:
+    """The glTF materials of a binary glTF (its JSON chunk follows the 12-byte header)."""
+    length = int.from_bytes(glb[12:16], "little")
+    return json.loads(glb[20 : 20 + length]).get("materials", [])
+
+
+def test_the_scene_needs_no_environment_map_and_the_rover_is_matte(scene, client):
+    # viser's client keeps its canvas hidden until an environment map is decoded, seconds with
+    # software WebGL; glTF's default material is fully metallic, which only such a map lights.
+    scene.update(make_state())
+    client.poll(lambda m: m.environment is not None and "/lights/fill" in m.nodes
+                and any(n.startswith("/rover/visual/") for n in m.nodes), "the lights and the rover")
+    assert client.environment["hdri_data"] is None
+    assert client.nodes["/lights/fill"]["type"] == "HemisphereLightMessage"
+    meshes = [n for n, node in client.nodes.items() if n.startswith("/rover/visual/") and node["type"] == "GlbMessage"]
+    assert len(meshes) == 11  # body, two legs, four steering links, four wheels
+    for name in meshes:
+        (material,) = _glb_materials(bytes(client.nodes[name]["props"]["glb_data"]))
+        assert material["pbrMetallicRoughness"]["metallicFactor"] == 0.0, name
+    # Each keeps its URDF colour: a wheel (the geometry below a wheel link) is near black.
+    (wheel,) = [n for n in meshes if n.rsplit("/", 2)[-2] == "fl_wheel_link"]
+    (material,) = _glb_materials(bytes(client.nodes[wheel]["props"]["glb_data"]))
+    assert material["pbrMetallicRoughness"]["baseColorFactor"][:3] == pytest.approx([0.08, 0.08, 0.08], abs=0.01)
 
 
 def test_mode_switch_replaces_the_region_nodes(scene, client):
