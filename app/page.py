@@ -4,7 +4,8 @@ The page is plain HTML, CSS and ES modules with no build step, shipped as the pa
 `frontend_assets`, so a wheel installed anywhere serves it (not only an editable checkout).
 Without a build step no file name carries a content hash, so every file is served with
 `Cache-Control: no-cache` and its ETag: the browser asks again on each load and gets a 304
-while the file is unchanged, and an updated module is seen at once.
+while the file is unchanged, and an updated module is seen at once. Text files go gzip-compressed
+to a browser that accepts it (app.encoded_files).
 """
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ import stat
 from pathlib import Path
 
 from starlette.datastructures import Headers
-from starlette.responses import FileResponse, Response
-from starlette.staticfiles import NotModifiedResponse, StaticFiles
+from starlette.responses import Response
+from starlette.staticfiles import StaticFiles
 from starlette.types import Scope
+
+from .encoded_files import EncodedFiles
 
 #: The package that holds the page's files.
 PACKAGE = "frontend_assets"
@@ -52,7 +55,12 @@ def frontend_dir() -> Path | None:
 
 class PageFiles(StaticFiles):
     """StaticFiles for the page: only the suffixes of MEDIA_TYPES, each with its media type,
-    `Cache-Control: no-cache` and an ETag (a matching If-None-Match is a 304)."""
+    `Cache-Control: no-cache` and an ETag (a matching If-None-Match is a 304), gzip-compressed
+    when the browser accepts it."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._encoded = EncodedFiles()
 
     def lookup_path(self, path: str) -> tuple[str, os.stat_result | None]:
         full_path, stat_result = super().lookup_path(path)
@@ -63,14 +71,12 @@ class PageFiles(StaticFiles):
     def file_response(
         self, full_path: str | os.PathLike[str], stat_result: os.stat_result, scope: Scope, status_code: int = 200
     ) -> Response:
-        response = FileResponse(
+        return self._encoded.response(
             full_path,
-            status_code=status_code,
-            headers={"Cache-Control": CACHE_CONTROL},
+            Headers(scope=scope),
             media_type=MEDIA_TYPES.get(Path(full_path).suffix),
+            cache_control=CACHE_CONTROL,
             stat_result=stat_result,
+            status_code=status_code,
         )
-        if self.is_not_modified(response.headers, Headers(scope=scope)):
-            return NotModifiedResponse(response.headers)
-        return response
 

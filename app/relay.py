@@ -23,11 +23,13 @@ from pathlib import Path
 import viser
 import websockets
 from fastapi import APIRouter, Request, WebSocket, status
-from fastapi.responses import FileResponse, PlainTextResponse, RedirectResponse, Response
+from fastapi.responses import PlainTextResponse, RedirectResponse, Response
+from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 from websockets.asyncio.client import connect
 
 from .api.deps import bearer, token_problem
+from .encoded_files import EncodedFiles
 from .viser_private import RELAY_HEADER
 
 log = logging.getLogger(__name__)
@@ -39,6 +41,9 @@ MAX_MESSAGE = 50 * 1024 * 1024
 #: How long to wait for the private viser server to accept the upstream socket [s].
 UPSTREAM_TIMEOUT = 3.0
 TOKEN_COOKIE = "archimede_token"
+#: The client page, gzip-compressed for browsers that take it, revalidated by its ETag (its URL
+#: has no content hash, so it may not be cached without asking).
+CLIENT_FILES = EncodedFiles()
 
 router = APIRouter(tags=["viser"])
 
@@ -72,7 +77,10 @@ async def viser_page(request: Request) -> Response:
     if problem is not None:
         code, message = problem
         return PlainTextResponse(f"{message} (open /viser/?token=<token>)", status_code=code)
-    response = FileResponse(CLIENT_PAGE, media_type="text/html", headers={"Cache-Control": "no-cache"})
+    # Off the event loop: the first request reads and compresses 0.8 MB.
+    response = await run_in_threadpool(
+        CLIENT_FILES.response, CLIENT_PAGE, request.headers, media_type="text/html", cache_control="no-cache"
+    )
     if provided is not None and request.app.state.settings.server.token_value is not None:
         response.set_cookie(TOKEN_COOKIE, provided, httponly=True, samesite="strict", path="/viser")
     return response
