@@ -7,6 +7,7 @@ package. The viewer's page at /viser/ (app.relay) is compressed and revalidated 
 from __future__ import annotations
 
 import gzip
+from html.parser import HTMLParser
 from pathlib import Path
 
 import httpx
@@ -15,7 +16,7 @@ import pytest
 from app.encoded_files import accepts_gzip
 from app.page import MEDIA_TYPES
 from app.relay import CLIENT_PAGE
-from tests.app.page_files import FRONTEND, page_files
+from tests.app.page_files import FRONTEND, page_files, references
 
 FILES = sorted(page_files())
 
@@ -39,6 +40,32 @@ def test_each_page_file_is_served_with_its_type_and_revalidated(srv, name):
         again = http.get(_url_path(name), headers={"If-None-Match": etag})
     assert again.status_code == 304 and again.headers["etag"] == etag and again.content == b""
     assert again.headers["cache-control"] == "no-cache"
+
+
+def test_the_page_preloads_exactly_the_modules_its_entry_module_imports():
+    imported, pending = set(), ["main.js"]
+    while pending:
+        name = pending.pop()
+        for ref in references(name, (FRONTEND / name).read_text(encoding="utf-8")):
+            if ref not in imported:
+                imported.add(ref)
+                pending.append(ref)
+    parser = _Preloads()
+    parser.feed((FRONTEND / "index.html").read_text(encoding="utf-8"))
+    assert sorted(parser.preloaded) == sorted(imported)
+
+
+class _Preloads(HTMLParser):
+    """The hrefs of an HTML file's <link rel="modulepreload">."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.preloaded: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        named = {key: value or "" for key, value in attrs}
+        if tag == "link" and "modulepreload" in named.get("rel", "").split():
+            self.preloaded.append(named["href"])
 
 
 @pytest.mark.parametrize("origin", ["http://127.0.0.1:{port}", "http://localhost:{port}"])
