@@ -88,6 +88,12 @@ CAMERA_OFFSET = (-1.7, -1.6, 1.5)
 CAMERA_FOLLOW_STEP = 0.02
 CAMERA_FOLLOW_HZ = 10.0
 
+#: Pose changes of the rover and its ground plane smaller than this are not sent [m, and per
+#: quaternion component: 1e-4 is ~0.01 deg]. A standing simulated rover creeps by ~3 um/s, and
+#: sending that at the scene rate made every tab redraw its 3-D view 30 times a second while
+#: nothing visibly moved (a core of software WebGL); 0.1 mm is far below a pixel.
+POSE_TOLERANCE = 1e-4
+
 #: Speed about a picked ICR until the panel's slider moves [m/s].
 DEFAULT_ICR_SPEED = 0.1
 
@@ -358,10 +364,10 @@ class RoverScene:
             self._terrain_description = terrain
             self.show_terrain(terrain)
         with self._server.atomic():
-            if self._changed("rover", (position, wxyz)):
+            if self._moved("rover", position, wxyz):
                 self.rover_frame.position = position
                 self.rover_frame.wxyz = wxyz
-            if self._changed("ground", (ground_origin, wxyz)):
+            if self._moved("ground", ground_origin, wxyz):
                 for node in (self.region_frame, self.icr_frame, self.wheel_frame):
                     node.position = ground_origin
                     node.wxyz = wxyz
@@ -465,6 +471,16 @@ class RoverScene:
         if self._sent.get(key, _UNSENT) == value:
             return False
         self._sent[key] = value
+        return True
+
+    def _moved(self, key: str, position: tuple, wxyz: tuple) -> bool:
+        """True (and remember the pose) when it is more than POSE_TOLERANCE from the pose last
+        sent under `key`: a slow creep is sent once it has added up."""
+        pose = np.array((*position, *wxyz))
+        last = self._sent.get(key)
+        if last is not None and float(np.max(np.abs(pose - last))) <= POSE_TOLERANCE:
+            return False
+        self._sent[key] = pose
         return True
 
     def _poses(self, state: RoverState) -> tuple[tuple, tuple, tuple]:

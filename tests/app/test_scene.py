@@ -25,6 +25,7 @@ import sim
 from app.control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
 from app.scene import RoverScene, format_pick
+from app.scene.rover_scene import POSE_TOLERANCE
 from app.settings import Settings
 from backend.state import Phase, RoverState, WheelState
 from description.robot import urdf_path
@@ -427,6 +428,25 @@ def test_an_unchanged_state_is_not_sent_again(scene, client):
     # Only what changed: the marker and the segment to the projected ICR; not the rover, its
     # joints, the ground overlays, axles, arrows or traces.
     assert sent <= {"/icr/commanded", "/icr/projection"}, sent
+
+
+def test_a_creeping_pose_is_sent_once_it_has_added_up_to_the_tolerance(scene, client):
+    def rover_at(x):
+        return lambda m: m.nodes.get("/rover", {}).get("position") is not None and np.isclose(
+            m.nodes["/rover"]["position"][0], x, atol=1e-9, rtol=0.0
+        )
+
+    step = POSE_TOLERANCE / 10  # a standing rover's creep, per tick, exaggerated
+    scene.update(make_state(truth=(0.0, 0.0, 0.285, 0.0, 0.0, 0.0)))
+    client.poll(rover_at(0.0), "the rover at its start")
+    mark = len(client.log)
+    for i in range(1, 10):  # 0.9 of the tolerance in all
+        scene.update(make_state(truth=(i * step, 0.0, 0.285, 0.0, 0.0, 0.0)))
+    x = 11 * step  # beyond it
+    scene.update(make_state(truth=(x, 0.0, 0.285, 0.0, 0.0, 0.0)))
+    client.poll(rover_at(x), "the rover moved beyond the tolerance")
+    moves = [name for kind, name in client.log[mark:] if kind == "SetPositionMessage" and name == "/rover"]
+    assert len(moves) == 1, moves
 
 
 def test_traces_grow_in_chunks_and_clear_on_a_new_epoch(scene, client):
