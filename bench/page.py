@@ -22,6 +22,8 @@ is reloaded (`warm`): HTTP cache and compiled code then help. Bytes are what the
 over HTTP (bodies as sent, so compressed where the server compressed them, plus headers), and
 over the viewer's WebSocket until the rover was drawn. `breakdown` has the cold loads'
 p50 of the steps in between (from the page's and the frame's own performance entries).
+`idle`: then the tab stands still (nothing drives) and the CPU of the browser and of the
+server, and the viewer socket's rate, are measured over IDLE_S: what an open tab costs.
 
 Target: the viewer's panel within TARGET_PANEL_S of page open, at the cold p50.
 machine.Unavailable when chromium or the playwright package is missing (`bench all` skips it).
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import platform
 import signal
 import subprocess
@@ -66,6 +69,10 @@ DARK_SHARE = 0.002
 #: Canvas downscale and probe interval [ms] of the rover check.
 PROBE_SCALE = 4
 PROBE_MS = 100
+#: After the warm reload, the tab is left open with nothing moving: IDLE_SETTLE_S to let it
+#: settle, then the CPU of the browser (all its processes) and of the server over IDLE_S [s].
+IDLE_SETTLE_S = 2.0
+IDLE_S = 4.0
 #: The viewer panel's element that says it is drawn (app.gui.panel's first button).
 PANEL_TEXT = "EMERGENCY STOP"
 
@@ -210,6 +217,55 @@ def _summarise(loads: list[dict]) -> dict:
     return out
 
 
+def _cpu_seconds_by_process() -> dict[int, tuple[int, float]]:
+    """{pid: (parent pid, user + system CPU [s])} of every process this user can read."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as stat:
+                fields = stat.read().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        out[int(entry)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
+    return out
+
+
+def _subtree(processes: dict[int, tuple[int, float]], root: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for pid, (parent, _cpu) in processes.items():
+        children.setdefault(parent, []).append(pid)
+    found, pending = set(), [root]
+    while pending:
+        pid = pending.pop()
+        found.add(pid)
+        pending += children.get(pid, [])
+    return found
+
+
+def _idle_cpu(page, server_pid: int, sockets: list[int]) -> dict:
+    """CPU of the browser (this process's descendants but the server: Playwright's driver and
+    chromium) and of the server [% of one core], and the viewer socket's rate [kB/s], while
+    the loaded tab stands still for IDLE_S."""
+    page.wait_for_timeout(IDLE_SETTLE_S * 1e3)  # the settling the window is about, not a synchronisation
+
+    def sample() -> tuple[float, float]:
+        processes = _cpu_seconds_by_process()
+        server = _subtree(processes, server_pid)
+        browser = _subtree(processes, os.getpid()) - server - {os.getpid()}
+        return (sum(processes[pid][1] for pid in browser if pid in processes),
+                sum(processes[pid][1] for pid in server if pid in processes))
+
+    (browser0, server0), bytes0, started = sample(), sockets[0], time.monotonic()
+    page.wait_for_timeout(IDLE_S * 1e3)  # the measurement window
+    (browser1, server1), elapsed = sample(), time.monotonic() - started
+    return {"browser_cpu_percent": 100.0 * (browser1 - browser0) / elapsed,
+            "server_cpu_percent": 100.0 * (server1 - server0) / elapsed,
+            "viewer_ws_kb_per_s": (sockets[0] - bytes0) / elapsed / 1e3}
+
+
 def _stop(proc: subprocess.Popen) -> None:
     proc.send_signal(signal.SIGINT)
     try:
@@ -229,7 +285,7 @@ def measure(repeat: int = 5) -> dict:
     # The other benches' server start-up: --port 0, the URL from its first line, then healthy.
     from bench.latency import start_server
 
-    cold, warm = [], []
+    cold, warm, idle = [], [], []
     with tempfile.TemporaryDirectory(prefix="archimede-bench-page-") as recordings:
         proc, url, startup = start_server("--recordings", recordings)
         try:
@@ -245,6 +301,7 @@ def measure(repeat: int = 5) -> dict:
                         _count_viewer_socket(page, sockets)
                         cold.append(_load(page, url, sockets))
                         warm.append(_load(page, None, sockets))
+                        idle.append(_idle_cpu(page, proc.pid, sockets))
                     finally:
                         with contextlib.suppress(Exception):  # a browser that died is gone anyway
                             browser.close()
@@ -257,6 +314,8 @@ def measure(repeat: int = 5) -> dict:
         "server_startup_s": round(startup, 2),
         "cold": _summarise(cold),
         "warm": _summarise(warm),
+        "idle": {key: round(float(np.median([window[key] for window in idle])), 1) for key in idle[0]},
+        "idle_s": IDLE_S,
         "target_panel_s": TARGET_PANEL_S,
     }
     result["meets_target"] = result["cold"]["panel_s"]["p50"] <= TARGET_PANEL_S
@@ -295,6 +354,13 @@ def figures(result: dict) -> list[dict]:
             items.append(f(f"{load}.{key}_max", f"{how}: the same, max", summary["max"], "s"))
         items.append(f(f"{load}.http_kb", f"{how}: bytes received over HTTP", round(result[load]["http_bytes"] / 1e3, 1),
                        "kB"))
+    idle = result["idle"]
+    items += [
+        f("idle.browser_cpu_percent", "loaded tab standing still: browser CPU, p50", idle["browser_cpu_percent"],
+          "% of a core"),
+        f("idle.server_cpu_percent", "the same: server CPU, p50", idle["server_cpu_percent"], "% of a core"),
+        f("idle.viewer_ws_kb_per_s", "the same: the viewer's socket, p50", idle["viewer_ws_kb_per_s"], "kB/s"),
+    ]
     items.append(f("meets_target", f"meets the target (viewer panel ≤ {result['target_panel_s']:g} s, cold p50)",
                    result["meets_target"], ""))
     return items

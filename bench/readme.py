@@ -207,6 +207,7 @@ def _page_table(entry: dict) -> list[str]:
     breakdown = result["cold"]["breakdown_s"]
     steps = [f"{what} {_number(breakdown[key])} s" for key, what in page.BREAKDOWN if breakdown.get(key) is not None]
     target = result["target_panel_s"]
+    idle = result.get("idle")
     lines += [
         "",
         "Cold load, p50 of each step: " + "; ".join(steps) + ".",
@@ -214,6 +215,13 @@ def _page_table(entry: dict) -> list[str]:
         f"Target: the viewer's panel drawn within {target:g} s of page open (cold p50): "
         f"{'met' if result['meets_target'] else 'not met'}.",
     ]
+    if idle:
+        lines += [
+            "",
+            f"The loaded tab standing still ({result['idle_s']:g} s, p50): browser "
+            f"{_number(idle['browser_cpu_percent'])} % of a core, server {_number(idle['server_cpu_percent'])} % of a "
+            f"core, viewer socket {_number(idle['viewer_ws_kb_per_s'])} kB/s.",
+        ]
     return lines
 
 

@@ -75,6 +75,7 @@ def _load_result(state: float, panel: float, rover: float, http_bytes: int) -> d
 def _page_result() -> dict:
     return {"bench": "page", "python": "3.11.7", "repeat": 5, "server_startup_s": 1.0,
             "cold": _load_result(0.25, 1.0, 1.5, 760_000), "warm": _load_result(0.15, 0.8, 1.2, 5_000),
+            "idle": {"browser_cpu_percent": 34.0, "server_cpu_percent": 20.0, "viewer_ws_kb_per_s": 1.3}, "idle_s": 4.0,
             "target_panel_s": page.TARGET_PANEL_S, "meets_target": True}
 
 
@@ -211,6 +212,7 @@ def test_the_page_block_has_both_loads_the_steps_and_the_target(bench_json):
     for _key, what in page.BREAKDOWN:
         assert what in block
     assert f"within {page.TARGET_PANEL_S:g} s of page open (cold p50): met" in block
+    assert "browser 34 % of a core, server 20 % of a core, viewer socket 1.3 kB/s" in block
 
 
 def test_missing_and_failed_benches_say_so(bench_json):
