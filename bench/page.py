@@ -11,10 +11,10 @@ from the navigation's start (the page's `performance.timeOrigin`) to:
   DOM updated from it);
 - `panel`: the viser viewer's panel drawn in the #viser-frame iframe (its "EMERGENCY STOP"
   button laid out and visible);
-- `rover`: the first frame of the 3-D canvas showing the rover (its wheels and legs are the
-  only dark things in the scene: DARK_SHARE of the canvas darker than DARK_LUMINANCE; the
-  viewer keeps its drawing buffer, so the probe reads the canvas itself, downscaled, every
-  PROBE_MS).
+- `rover`: the 3-D canvas showing the rover, fully opaque (its wheels and legs are the only
+  dark things in the scene: DARK_SHARE of the canvas darker than DARK_LUMINANCE; the viewer
+  keeps its drawing buffer, so the probe reads the canvas itself, downscaled, every PROBE_MS:
+  the mark is up to PROBE_MS late, and the reads cost the viewer a little).
 
 The marks are taken inside the browser (a script installed in the page and its frames before
 their own scripts), so no polling from here adds to them. After each cold load the same tab
@@ -123,8 +123,9 @@ _PROBE = """
 _ENTRIES = """() => {
   const nav = performance.getEntriesByType("navigation")[0] || {};
   const paint = Object.fromEntries(performance.getEntriesByType("paint").map((e) => [e.name, e.startTime]));
-  return {origin: performance.timeOrigin, response_start: nav.responseStart, response_end: nav.responseEnd, dom_content_loaded: nav.domContentLoadedEventEnd,
-          first_contentful_paint: paint["first-contentful-paint"] ?? null, marks: window.__pageBench || {},
+  return {origin: performance.timeOrigin, response_start: nav.responseStart, response_end: nav.responseEnd,
+          dom_content_loaded: nav.domContentLoadedEventEnd, first_contentful_paint: paint["first-contentful-paint"] ?? null,
+          marks: window.__pageBench || {},
           resources: performance.getEntriesByType("resource").map((e) => ({name: e.name, start: e.startTime, end: e.responseEnd}))};
 }"""
 
@@ -282,7 +283,8 @@ def measure(repeat: int = 5) -> dict:
         raise machine.Unavailable(reason)
     from playwright.sync_api import sync_playwright
 
-    # The other benches' server start-up: --port 0, the URL from its first line, then healthy.
+    # The latency bench's server start-up (--port 0, the URL from its first line, then healthy),
+    # imported here: bench.readme reads this module's constants without the server's stack.
     from bench.latency import start_server
 
     cold, warm, idle = [], [], []
