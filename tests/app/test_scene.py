@@ -9,6 +9,7 @@ The scene is driven by synthetic RoverState snapshots and a fake ControlPort tha
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 
@@ -24,6 +25,7 @@ import sim
 from app.control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
 from app.scene import RoverScene, format_pick
+from app.scene.rover_scene import POSE_TOLERANCE
 from app.settings import Settings
 from backend.state import Phase, RoverState, WheelState
 from description.robot import urdf_path
@@ -80,6 +82,7 @@ class SceneMirror:
         self.gui: dict[str, dict] = {}
         self.gui_updates: dict[str, int] = {}
         self.notifications: list[dict] = []
+        self.environment: dict | None = None  # the last EnvironmentMapMessage
         self.replayed = False
 
     def close(self) -> None:
@@ -105,6 +108,8 @@ class SceneMirror:
             self.gui.pop(message["uuid"], None)
         elif kind == "NotificationShowMessage":
             self.notifications.append(dict(message["props"]))
+        elif kind == "EnvironmentMapMessage":
+            self.environment = message
         elif kind == "RemoveSceneNodeMessage":
             self.nodes.pop(name, None)
         elif "props" in message and name is not None:
@@ -271,6 +276,31 @@ def test_named_nodes_exist_for_a_new_client(scene, client):
     assert {client.nodes[p]["type"] for p in pieces} <= {"MeshMessage", "LineSegmentsMessage", "IcosphereMessage"}
 
 
+def _glb_materials(glb: bytes) -> list[dict]:
+    """The glTF materials of a binary glTF (its JSON chunk follows the 12-byte header)."""
+    length = int.from_bytes(glb[12:16], "little")
+    return json.loads(glb[20 : 20 + length]).get("materials", [])
+
+
+def test_the_scene_needs_no_environment_map_and_the_rover_is_matte(scene, client):
+    # viser's client keeps its canvas hidden until an environment map is decoded, seconds with
+    # software WebGL; glTF's default material is fully metallic, which only such a map lights.
+    scene.update(make_state())
+    client.poll(lambda m: m.environment is not None and "/lights/fill" in m.nodes
+                and any(n.startswith("/rover/visual/") for n in m.nodes), "the lights and the rover")
+    assert client.environment["hdri_data"] is None
+    assert client.nodes["/lights/fill"]["type"] == "HemisphereLightMessage"
+    meshes = [n for n, node in client.nodes.items() if n.startswith("/rover/visual/") and node["type"] == "GlbMessage"]
+    assert len(meshes) == 11  # body, two legs, four steering links, four wheels
+    for name in meshes:
+        (material,) = _glb_materials(bytes(client.nodes[name]["props"]["glb_data"]))
+        assert material["pbrMetallicRoughness"]["metallicFactor"] == 0.0, name
+    # Each keeps its URDF colour: a wheel (the geometry below a wheel link) is near black.
+    (wheel,) = [n for n in meshes if n.rsplit("/", 2)[-2] == "fl_wheel_link"]
+    (material,) = _glb_materials(bytes(client.nodes[wheel]["props"]["glb_data"]))
+    assert material["pbrMetallicRoughness"]["baseColorFactor"][:3] == pytest.approx([0.08, 0.08, 0.08], abs=0.01)
+
+
 def test_mode_switch_replaces_the_region_nodes(scene, client):
     scene.update(make_state(mode="symmetric_ackermann"))
     client.poll(lambda m: "/regions/symmetric_ackermann" in m.nodes, "the symmetric_ackermann regions")
@@ -398,6 +428,25 @@ def test_an_unchanged_state_is_not_sent_again(scene, client):
     # Only what changed: the marker and the segment to the projected ICR; not the rover, its
     # joints, the ground overlays, axles, arrows or traces.
     assert sent <= {"/icr/commanded", "/icr/projection"}, sent
+
+
+def test_a_creeping_pose_is_sent_once_it_has_added_up_to_the_tolerance(scene, client):
+    def rover_at(x):
+        return lambda m: m.nodes.get("/rover", {}).get("position") is not None and np.isclose(
+            m.nodes["/rover"]["position"][0], x, atol=1e-9, rtol=0.0
+        )
+
+    step = POSE_TOLERANCE / 10  # a standing rover's creep, per tick, exaggerated
+    scene.update(make_state(truth=(0.0, 0.0, 0.285, 0.0, 0.0, 0.0)))
+    client.poll(rover_at(0.0), "the rover at its start")
+    mark = len(client.log)
+    for i in range(1, 10):  # 0.9 of the tolerance in all
+        scene.update(make_state(truth=(i * step, 0.0, 0.285, 0.0, 0.0, 0.0)))
+    x = 11 * step  # beyond it
+    scene.update(make_state(truth=(x, 0.0, 0.285, 0.0, 0.0, 0.0)))
+    client.poll(rover_at(x), "the rover moved beyond the tolerance")
+    moves = [name for kind, name in client.log[mark:] if kind == "SetPositionMessage" and name == "/rover"]
+    assert len(moves) == 1, moves
 
 
 def test_traces_grow_in_chunks_and_clear_on_a_new_epoch(scene, client):
