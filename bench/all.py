@@ -6,25 +6,27 @@ docs/bench.json) the results, the machine and the calibrations go into that file
 The defaults keep the whole run to a few minutes on 2 cores: kinematics as `bench kinematics`,
 sim as `bench sim` (10 simulated seconds per run, best of 3, and `scenario all`), latency as
 `bench latency` (the driver at 50 Hz alone, then with 30 teleop and 5 viser viewers, 20 s each)
-and the analysis case on a 60 s recording. A bench that fails
-is recorded with its error (the file then says the last run of it failed) and the exit status
-is 1.
+and the analysis case on a 60 s recording, page with 5 cold loads and their warm reloads. A
+bench that fails is recorded with its error (the file then says the last run of it failed) and
+the exit status is 1. A bench this machine cannot run (page without chromium) is skipped with
+the reason, and the file keeps its last figures.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import traceback
 from pathlib import Path
 
 from bench import machine
 
-NAMES = ("kinematics", "sim", "latency")
+NAMES = ("kinematics", "sim", "latency", "page")
 
 
 def _plan(args) -> dict:
-    from bench import kinematics, latency, sim
+    from bench import kinematics, latency, page, sim
 
     return {
         "kinematics": (lambda: kinematics.measure(), kinematics.figures,
@@ -36,6 +38,7 @@ def _plan(args) -> dict:
                     {"teleop_viewers": latency.TELEOP_VIEWERS, "viser_viewers": latency.VISER_VIEWERS,
                      "drive_hz": latency.DRIVE_HZ, "seconds_per_case": args.latency_seconds,
                      "analysis_recording_s": args.analysis_s}),
+        "page": (lambda: page.measure(args.page_repeat), page.figures, {"repeat": args.page_repeat}),
     }
 
 
@@ -47,14 +50,15 @@ def main(argv=None) -> int:
     parser.add_argument("--no-scenarios", action="store_true", help="skip the `scenario all` wall time")
     parser.add_argument("--latency-seconds", type=float, default=20.0, help="measurement window per latency case [s]")
     parser.add_argument("--analysis-s", type=float, default=60.0, help="recording length of the analysis case; 0 skips it")
+    parser.add_argument("--page-repeat", type=int, default=5, help="cold page loads (each then reloaded warm)")
     machine.add_json_option(parser)
     args = parser.parse_args(argv)
     names = [name for name in args.only.split(",") if name]
     unknown = sorted(set(names) - set(NAMES))
     if unknown:
         parser.error(f"unknown bench(es) {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
-    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 60):
-        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 60]")
+    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 60 and args.page_repeat >= 1):
+        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 60], --page-repeat >= 1")
     if not (args.analysis_s == 0 or 3.0 <= args.analysis_s <= 600):
         parser.error("--analysis-s must be 0 (skip) or in [3, 600] s")
 
@@ -65,6 +69,9 @@ def main(argv=None) -> int:
         measure, figures, settings = plan[name]
         try:
             entries[name] = machine.run(name, measure, figures, settings)
+        except machine.Unavailable as reason:
+            print(f"bench {name}: skipped: {reason}", file=sys.stderr, flush=True)
+            continue
         except Exception as error:  # recorded, not hidden: the file says this bench's last run failed
             traceback.print_exc()
             failed.append(name)
@@ -72,7 +79,7 @@ def main(argv=None) -> int:
                              "calibration": machine.calibration(), "figures": [], "result": None}
         print(json.dumps({"bench": name, **({"error": entries[name]["error"]} if name in failed else entries[name]["result"])}),
               flush=True)
-    if args.json:
+    if args.json and entries:
         machine.merge(Path(args.json), entries, machine_)
     return 1 if failed else 0
 
