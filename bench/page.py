@@ -283,9 +283,9 @@ def measure(repeat: int = 5) -> dict:
         raise machine.Unavailable(reason)
     from playwright.sync_api import sync_playwright
 
-    # The latency bench's server start-up (--port 0, the URL from its first line, then healthy),
+    # The benches' server start-up (--port 0, the URL from its first line, then healthy),
     # imported here: bench.readme reads this module's constants without the server's stack.
-    from bench.latency import start_server
+    from bench.live import start_server
 
     cold, warm, idle = [], [], []
     with tempfile.TemporaryDirectory(prefix="archimede-bench-page-") as recordings:
