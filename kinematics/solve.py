@@ -196,8 +196,8 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
 
 #: A batch of at least this many rows is split into one slice per core, solved on threads at
 #: once: rows are independent and the compiled kernel releases the GIL. Below it a thread
-#: hand-off costs more than it saves (a 10^4 batch takes about 2 ms on one core).
-PARALLEL_ROWS = 20_000
+#: hand-off costs more than it saves (a 4096-row batch takes about 0.7 ms on one core).
+PARALLEL_ROWS = 4_096
 #: Most threads one batch uses.
 MAX_THREADS = 4
 _POOL: concurrent.futures.ThreadPoolExecutor | None = None
