@@ -338,10 +338,6 @@ def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_ic
         else:
             out_icr[row, 0] = math.nan
             out_icr[row, 1] = math.nan
-            # Under the threshold the motion is the translation it is solved as: a residual yaw
-            # rate (the twist projection's arithmetic leaves ~1e-12 rad/s) would put the ICR
-            # 1e10 m away but off the mode's axle line.
-            wz = 0.0
             if _below(vx, vy, ZERO_LINEAR_SPEED):
                 # What projection or desaturation left under the zero thresholds is a zero
                 # command: steering held, nothing rolls (rolling at held angles realises nothing).
