@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from kinematics import DRIVE_MODES, RoverGeometry, admissible, forward, solve
+from kinematics.inverse import ZERO_YAW_RATE
 
 G = RoverGeometry.archimede()
 MODES = st.sampled_from(sorted(DRIVE_MODES))
@@ -231,7 +232,10 @@ def test_the_twist_projection_is_admissible_and_no_sampled_admissible_twist_is_n
 
 def _oracle_twist_ok(mode, twist, margin=-ORACLE_ANGLE_SLACK):
     vx, vy, wz = (float(v) for v in twist)
-    if abs(wz) > 1e-12:
+    # The spec's convention, not the solver's logic: a yaw rate at or under ZERO_YAW_RATE is a
+    # translation (ICR at infinity). A stricter cut here judged a 2.4e-12 rad/s residual of the
+    # twist projection as an ICR 1e10 m away, off car_like's axle line.
+    if abs(wz) > ZERO_YAW_RATE:
         return bool(oracle_mode_set(mode, [[-vy / wz, vx / wz]], margin)[0])
     if math.hypot(vx, vy) < 1e-12:
         return True
