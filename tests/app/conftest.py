@@ -33,6 +33,27 @@ START_DEADLINE = 60.0
 CHECKOUT = Path(__file__).resolve().parents[2]
 
 
+@contextlib.contextmanager
+def repeating(send, period: float):
+    """Call `send()` every `period` seconds from a thread while the block runs (a client that
+    keeps holding a key); a failed send is retried at the next period."""
+    stop = threading.Event()
+
+    def run() -> None:
+        while not stop.is_set():
+            with contextlib.suppress(Exception):
+                send()
+            stop.wait(period)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
 @dataclasses.dataclass
 class ServerProcess:
     proc: subprocess.Popen
@@ -187,24 +208,9 @@ class Teleop:
 
         return self.wait_state(taken)
 
-    @contextlib.contextmanager
     def _repeating(self, message: dict, period: float):
         """Send `message` every `period` seconds, from a thread, while the block runs."""
-        stop = threading.Event()
-
-        def run() -> None:
-            while not stop.is_set():
-                with contextlib.suppress(Exception):
-                    self.send(message)
-                stop.wait(period)
-
-        thread = threading.Thread(target=run, daemon=True)
-        thread.start()
-        try:
-            yield
-        finally:
-            stop.set()
-            thread.join()
+        return repeating(lambda: self.send(message), period)
 
     def hold(self, vx: float = 0.0, vy: float = 0.0, wz: float = 0.0, period: float = 0.05):
         """Send a drive frame every `period` seconds while the block runs."""

@@ -29,7 +29,7 @@ from mcap_ros2._dynamic import generate_dynamic
 from websockets.exceptions import InvalidStatus
 
 from recording.schemas import channel_specs
-from tests.app.conftest import DEADLINE
+from tests.app.conftest import DEADLINE, repeating
 
 SUBPROTOCOL = "foxglove.websocket.v1"
 TOKEN = "correct-horse-battery"
@@ -128,25 +128,10 @@ class FoxgloveClient:
             with contextlib.suppress(queue.Empty):
                 self._text.get(timeout=0.05)  # wakes on the next text message, or polls again
 
-    @contextlib.contextmanager
     def publishing(self, channel_id: int, payload: bytes, period: float = 0.05):
         """Publish `payload` every `period` [s] from a thread while the block runs, as the Teleop
         panel does while a direction is held."""
-        stop = threading.Event()
-
-        def run() -> None:
-            while not stop.is_set():
-                with contextlib.suppress(Exception):
-                    self.publish(channel_id, payload)
-                stop.wait(period)
-
-        thread = threading.Thread(target=run, daemon=True)
-        thread.start()
-        try:
-            yield
-        finally:
-            stop.set()
-            thread.join()
+        return repeating(lambda: self.publish(channel_id, payload), period)
 
     def close(self) -> None:
         self.ws.close()
