@@ -1,5 +1,5 @@
 """The drive mode's admissible ICR set and the ICRs as a Foxglove SceneUpdate (/archimede/regions),
-for Foxglove's 3D panel: the same pieces the viser scene draws (app.scene.geometry.region_parts),
+for Foxglove's 3D panel: the same pieces the viser scene draws (description.drawing.region_parts),
 on the rover's ground plane.
 
 A recording does not hold this channel, so it takes the SDK's own typed schema (foxglove.SceneUpdate,
@@ -32,8 +32,8 @@ from foxglove.messages import (
     Vector3,
 )
 
-from app.scene.geometry import ICR_DRAW_LIMIT, RegionLines, RegionMesh, RegionPoint, region_parts
-from app.scene.style import (
+from description.drawing import ICR_DRAW_LIMIT, RegionLines, RegionMesh, RegionPoint, region_parts
+from description.style import (
     ICR_COMMANDED_COLOUR,
     ICR_MARKER_RADIUS,
     ICR_PROJECTED_COLOUR,

@@ -25,24 +25,18 @@ Click-to-drive: a click on the ground sets the picked ICR (one for all tabs, lik
 line in the viewer's folder, added when viser registers it; a click that misses the ground is
 told to that tab.
 
-Modules: geometry (pure numpy/shapely: ground plane, click rays, polygon fills, fans, axle
-lines, the height-field mesh, a mode's drawable pieces), style (colours and sizes), lighting
+Modules: geometry (pure numpy: ground plane, click rays, the height-field mesh), lighting
 (the lights, no environment map, the rover's matte materials: why, in its docstring), traces
 (chunked polylines), joints (URDF joint frames in closed form), rover_scene (RoverScene, the
-nodes), panel (ScenePanel, the viewer's GUI folder and each tab's click-to-drive line).
+nodes), panel (ScenePanel, the viewer's GUI folder and each tab's click-to-drive line). The ICR
+picture's geometry (polygon fills, fans, axle lines, wheel arrows, a mode's drawable pieces) and
+its look are description.drawing and description.style, which Foxglove's SceneUpdate
+(recording.scene) draws from too, so both viewers show the same picture.
 """
 
-from .geometry import (
-    GroundFrame,
-    annular_sector,
-    axle_segments,
-    heightfield_mesh,
-    pick_icr,
-    ray_plane_intersection,
-    region_parts,
-    triangulate_polygon,
-    world_to_ground,
-)
+from description.drawing import annular_sector, axle_segments, region_parts, triangulate_polygon
+
+from .geometry import GroundFrame, heightfield_mesh, pick_icr, ray_plane_intersection, world_to_ground
 from .panel import PICK_READOUT_LABEL, ScenePanel, format_pick
 from .rover_scene import RoverScene
 

@@ -31,28 +31,27 @@ from description.terrain import heightfield_from_info
 from kinematics import RoverGeometry, check_mode, solve
 from kinematics.rotations import body_up, quat_from_rpy
 
-from .geometry import (
-    GroundFrame,
+from description.drawing import (
     RegionLines,
     RegionMesh,
     RegionPart,
     annular_sector,
     axle_segments,
     finite_icr,
-    heightfield_mesh,
     lift,
-    pick_icr,
     region_parts,
+    wheel_arrows,
 )
-from .joints import JointPoser
-from .lighting import light_scene, matte_materials
-from .panel import ScenePanel
-from .style import (
+from description.style import (
     AXLE_COLOUR,
+    AXLE_THICKNESS,
     ICR_COMMANDED_COLOUR,
     ICR_MARKER_RADIUS,
     ICR_PIN_HEIGHT,
+    ICR_PIN_THICKNESS,
     ICR_PROJECTED_COLOUR,
+    ICR_PROJECTION_THICKNESS,
+    ICR_RING_RADII,
     ICR_TARGET_COLOUR,
     LIFT_LINES,
     LIFT_MARKERS,
@@ -69,9 +68,16 @@ from .style import (
     TERRAIN_COLOUR,
     TRUTH_TRACE_COLOUR,
     WHEEL_ARROW_COLOUR,
+    WHEEL_ARROW_HEAD_LENGTH,
+    WHEEL_ARROW_HEAD_RADIUS,
     WHEEL_ARROW_MIN_LENGTH,
-    WHEEL_ARROW_SECONDS,
+    WHEEL_ARROW_SHAFT_RADIUS,
 )
+
+from .geometry import GroundFrame, heightfield_mesh, pick_icr
+from .joints import JointPoser
+from .lighting import light_scene, matte_materials
+from .panel import ScenePanel
 from .traces import Trace
 
 log = logging.getLogger(__name__)
@@ -189,13 +195,13 @@ class RoverScene:
         self.icr_commanded = self._add_marker("/icr/commanded", ICR_COMMANDED_COLOUR, ICR_MARKER_RADIUS)
         self.icr_projected = self._add_marker("/icr/projected", ICR_PROJECTED_COLOUR, ICR_MARKER_RADIUS)
         self.icr_projection = scene.add_line_segments(
-            "/icr/projection", hidden, ICR_COMMANDED_COLOUR, thickness=0.02, visible=False
+            "/icr/projection", hidden, ICR_COMMANDED_COLOUR, thickness=ICR_PROJECTION_THICKNESS, visible=False
         )
         self.axles = scene.add_line_segments(
             "/icr/axles",
             lift(axle_segments(self._wheel_xy, np.zeros(4), None), LIFT_LINES),
             AXLE_COLOUR,
-            thickness=0.012,
+            thickness=AXLE_THICKNESS,
         )
         self.icr_target = self._add_marker("/icr/target", ICR_TARGET_COLOUR, 0.8 * ICR_MARKER_RADIUS)
         self.icr_target_snapped = self._add_marker("/icr/target_snapped", ICR_PROJECTED_COLOUR, 0.8 * ICR_MARKER_RADIUS)
@@ -209,9 +215,9 @@ class RoverScene:
             "/wheels/velocity",
             arrows,
             WHEEL_ARROW_COLOUR,
-            shaft_radius=0.012,
-            head_radius=0.03,
-            head_length=0.06,
+            shaft_radius=WHEEL_ARROW_SHAFT_RADIUS,
+            head_radius=WHEEL_ARROW_HEAD_RADIUS,
+            head_length=WHEEL_ARROW_HEAD_LENGTH,
             visible=False,
         )
 
@@ -264,8 +270,9 @@ class RoverScene:
             f"{name}/ball", radius=radius, color=colour, position=(0.0, 0.0, ICR_PIN_HEIGHT), cast_shadow=False
         )
         pin = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, ICR_PIN_HEIGHT]]], dtype=np.float32)
-        self._scene.add_line_segments(f"{name}/pin", pin, colour, thickness=0.012)
-        ring_vertices, ring_faces = annular_sector(0.0, 2.0 * math.pi, 1.2 * radius, 2.0 * radius, steps=24)
+        self._scene.add_line_segments(f"{name}/pin", pin, colour, thickness=ICR_PIN_THICKNESS)
+        inner, outer = ICR_RING_RADII
+        ring_vertices, ring_faces = annular_sector(0.0, 2.0 * math.pi, inner * radius, outer * radius, steps=24)
         ring_vertices[:, 2] = LIFT_LINES
         self._scene.add_mesh_simple(
             f"{name}/ring", ring_vertices, ring_faces, color=colour, side="double", cast_shadow=False, receive_shadow=False
@@ -534,13 +541,11 @@ class RoverScene:
         speed = tuple(w.speed for w in state.wheels)
         if not self._changed("arrows", (steer, speed)):
             return
-        length = np.array(speed) * (self._geometry.wheel_radius * WHEEL_ARROW_SECONDS)
-        if np.max(np.abs(length)) < WHEEL_ARROW_MIN_LENGTH:
+        arrows = wheel_arrows(self._wheel_xy, steer, speed, self._geometry.wheel_radius)
+        if arrows is None:
             self.wheel_arrows.visible = False
             return
-        angle = np.array(steer)
-        tips = self._wheel_xy + length[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
-        self.wheel_arrows.points = lift(np.stack([self._wheel_xy, tips], axis=1), LIFT_MARKERS)
+        self.wheel_arrows.points = lift(arrows, LIFT_MARKERS)
         self.wheel_arrows.visible = True
 
     def _update_traces(self, state: RoverState, shadow: tuple[float, ...] | None) -> None:

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import viser
 
-from .style import TRACE_THICKNESS
+from description.style import TRACE_THICKNESS
 
 #: Trace sampling: a new point once the rover moved this far [m]; chunk size and bound [points].
 TRACE_MIN_SPACING = 0.01

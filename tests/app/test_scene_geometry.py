@@ -23,7 +23,7 @@ from app.scene import (
     triangulate_polygon,
     world_to_ground,
 )
-from app.scene.geometry import RegionMesh
+from description.drawing import RegionMesh
 from kinematics import DRIVE_MODES, RoverGeometry, regions
 
 

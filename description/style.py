@@ -1,6 +1,7 @@
-"""What the scene looks like: colours (RGB, 0-255), opacities, sizes [m] and the small heights
-[m] that keep overlays from z-fighting the ground. One home for the look, read by the geometry
-(region pieces), the traces and the scene's nodes."""
+"""What the ICR picture looks like: colours (RGB, 0-255), opacities, sizes [m] and the small
+heights [m] that keep overlays from z-fighting the ground. One home for the look, read by the
+region pieces (description.drawing), the viser scene (app.scene) and Foxglove's SceneUpdate
+(recording.scene), so both viewers show the same picture."""
 
 from __future__ import annotations
 
@@ -33,6 +34,16 @@ SHADOW_GHOST_OPACITY = 0.3
 SHADOW_GHOST_WHEEL_WIDTH = 0.1  # [m], added to the track for the box width
 SHADOW_AXES_LENGTH = 0.3  # [m]
 ICR_MARKER_RADIUS = 0.05
+#: Line widths [m]: the commanded -> projected ICR segment, the axle lines, an ICR marker's pin.
+ICR_PROJECTION_THICKNESS = 0.02
+AXLE_THICKNESS = 0.012
+ICR_PIN_THICKNESS = 0.012
+#: An ICR marker's ring on the ground, radii as multiples of ICR_MARKER_RADIUS.
+ICR_RING_RADII = (1.2, 2.0)
+#: Wheel velocity arrows [m].
+WHEEL_ARROW_SHAFT_RADIUS = 0.012
+WHEEL_ARROW_HEAD_RADIUS = 0.03
+WHEEL_ARROW_HEAD_LENGTH = 0.06
 #: Height of the ball above an ICR marker's ground point [m].
 ICR_PIN_HEIGHT = 0.25
 #: Wheel arrow length per contact speed [s]: an arrow shows one second of travel.
