@@ -8,11 +8,13 @@ every RoverState field. A crash loses at most the last flush period (1 s by defa
 - recording.schemas: the topics, ROS 2 message definitions and JSON schemas;
 - recording.cdr: the ROS 2 CDR encoding of the standard messages (mcap_ros2's encoder);
 - recording.encoders: one RoverState as the messages of every channel;
+- recording.scene: the ICR picture as Foxglove SceneUpdates and the robot description, for the
+  recorder and the live Foxglove server alike;
 - recording.writer: SessionRecorder, the queue and writer thread behind the control loop;
 - recording.catalogue: file names, the listing and the look-up of a recording by name;
 - recording.reader: read_recording -> RecordingData (time series, and RoverStates again).
 
-Imports kinematics and backend only. Units: SI, radians; wheel order FL, FR, RL, RR; REP-103.
+Imports kinematics, backend and description only (and the Foxglove SDK's message types). Units: SI, radians; wheel order FL, FR, RL, RR; REP-103.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The standard channels' messages in ROS 2's wire format (little-endian CDR), encoded by
 mcap_ros2's encoder from the same message definitions the recording's schemas carry.
 
-geometry_msgs/msg/PoseStamped, TwistStamped, nav_msgs/msg/Odometry, sensor_msgs/msg/JointState and
-tf2_msgs/msg/TFMessage; poses as (x, y, z, qx, qy, qz, qw) [m, unit quaternion], twists
+geometry_msgs/msg/PoseStamped, TwistStamped, nav_msgs/msg/Odometry, sensor_msgs/msg/JointState,
+tf2_msgs/msg/TFMessage and std_msgs/msg/String; poses as (x, y, z, qx, qy, qz, qw) [m, unit quaternion], twists
 [m/s, rad/s], stamps as (sec, nanosec).
 
 The library's encoder is generic (about 13 us for a JointState against 2 us for the hand-packed
@@ -88,6 +88,11 @@ def encode_tf(sec: int, nanosec: int, frame_id: str, children: list[tuple[str, t
             "transform": {"translation": {"x": x, "y": y, "z": z}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}},
         })
     return _encoder("tf2_msgs/TFMessage")({"transforms": transforms})
+
+
+def encode_string(text: str) -> bytes:
+    """std_msgs/msg/String (the robot description)."""
+    return _encoder("std_msgs/String")({"data": text})
 
 
 @functools.cache

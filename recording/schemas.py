@@ -10,7 +10,12 @@ Channels (log time: wall clock of the recording start + RoverState.time, in ns):
   /archimede/odom (nav_msgs/msg/Odometry: wheel odometry pose, forward-kinematics twist),
   /archimede/cmd_vel and /archimede/twist (geometry_msgs/msg/TwistStamped: operator command,
   achieved twist), /archimede/joint_states and /archimede/joint_goals (sensor_msgs/msg/JointState,
-  the URDF joint names {fl,fr,rl,rr}_{steer,wheel}_joint).
+  the URDF joint names {fl,fr,rl,rr}_{steer,wheel}_joint), and /robot_description
+  (std_msgs/msg/String: the URDF of description.robot, once at the start, for Foxglove's URDF
+  layer; its root link is base_link, the child frame of /tf, and its joints are the names above).
+- The ICR picture, protobuf with the Foxglove SDK's own schema: /archimede/regions
+  (foxglove.SceneUpdate, built by recording.scene: the mode's admissible set, the ICRs, the axle
+  lines and the wheel velocity arrows, in base_link, on the ground).
 - Project, JSON with a jsonschema each (schema names archimede.*): /archimede/drive (mode,
   policy, phase, e-stop, lease, command and achieved twist, message), /archimede/icr
   (commanded and projected ICR), /archimede/wheels (per-wheel goals against measurements),
@@ -29,6 +34,8 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Iterator
+
+from foxglove.messages import SceneUpdate
 
 from backend.interface import WHEEL_NAMES
 
@@ -67,6 +74,7 @@ _MSGDEFS: dict[str, str] = {
         "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort"
     ),
     "tf2_msgs/TFMessage": "geometry_msgs/TransformStamped[] transforms",
+    "std_msgs/String": "string data",
 }
 
 
@@ -244,9 +252,19 @@ class ChannelSpec:
     schema_data: bytes
 
 
+#: The URDF as a std_msgs/msg/String: written once per recording, sent to each live subscriber.
+ROBOT_DESCRIPTION_TOPIC = "/robot_description"
+ROBOT_DESCRIPTION_TYPE = "std_msgs/String"
+#: The ICR picture (recording.scene), a foxglove.SceneUpdate.
+REGIONS_TOPIC = "/archimede/regions"
+
+
 def channel_specs() -> Iterator[ChannelSpec]:
-    """Every channel a recording holds, project channels first (the order of the encoders)."""
+    """Every channel a recording holds: the project channels first (the order of the
+    encoders), the standard ones, the robot description and the ICR picture."""
     for topic, (name, schema) in PROJECT_CHANNELS.items():
         yield ChannelSpec(topic, "json", name, "jsonschema", json.dumps(schema).encode())
-    for topic, short in STANDARD_CHANNELS.items():
+    for topic, short in (*STANDARD_CHANNELS.items(), (ROBOT_DESCRIPTION_TOPIC, ROBOT_DESCRIPTION_TYPE)):
         yield ChannelSpec(topic, "cdr", ros2_full_name(short), "ros2msg", ros2_msgdef(short).encode())
+    scene = SceneUpdate.get_schema()
+    yield ChannelSpec(REGIONS_TOPIC, "protobuf", scene.name, scene.encoding, bytes(scene.data))

@@ -1,7 +1,8 @@
 """The session recorder: RoverStates to one MCAP file per start()/stop(), written by its own thread.
 
 The control loop hands each RoverState to `SessionRecorder.record`, which only puts it on a
-bounded queue and never blocks; a writer thread encodes (recording.encoders) and writes. The
+bounded queue and never blocks; a writer thread encodes (recording.encoders, and the ICR picture
+of recording.scene) and writes. The
 writer closes a chunk (zstd, CRCs, message indexes) and flushes it to the file (and fsyncs) at
 least every `flush_period` seconds, so a crash or SIGKILL loses at most that much (plus any
 backlog in the queue; the writer needs well under a millisecond per tick): the reader reads a
@@ -25,7 +26,8 @@ from kinematics import RoverGeometry
 from .catalogue import RecordingInfo, list_recordings, new_recording_path, recording_info, recording_path
 from .encoders import StateEncoders
 from .errors import RecordingError
-from .schemas import FORMAT, channel_specs
+from .scene import SceneStream, robot_description
+from .schemas import FORMAT, REGIONS_TOPIC, ROBOT_DESCRIPTION_TOPIC, channel_specs
 
 log = logging.getLogger(__name__)
 
@@ -233,6 +235,7 @@ class SessionRecorder:
 
         try:
             encoders = StateEncoders(self.geometry)
+            scene = SceneStream(self.geometry)
             writer = Writer(handle, chunk_size=self.chunk_bytes, compression=CompressionType.ZSTD)
             writer.start(profile="ros2", library="archimede-teleop")
             writer.add_metadata("archimede.session", _metadata_strings(meta))
@@ -262,8 +265,14 @@ class SessionRecorder:
                         first_time = item.time
                     stamp = start_ns + int(round((item.time - first_time) * 1e9))
                     try:
+                        if self._written == 0:  # the URDF once, at the first tick, for Foxglove's URDF layer
+                            description = robot_description(self.geometry)
+                            writer.add_message(channels[ROBOT_DESCRIPTION_TOPIC], log_time=stamp, data=description, publish_time=stamp)
                         for topic, payload in encoders.messages(item, stamp):
                             writer.add_message(channels[topic], log_time=stamp, data=payload, publish_time=stamp)
+                        picture = scene.update(item, stamp)
+                        if picture is not None:
+                            writer.add_message(channels[REGIONS_TOPIC], log_time=stamp, data=picture, publish_time=stamp)
                         self._written += 1
                         pending = True
                     except Exception as error:  # a bad state or a full disk must not kill the thread

@@ -2,16 +2,17 @@
 publishes the control loop's states on it.
 
 The channels are the recording's own (recording.schemas.channel_specs) and every payload comes
-from the recording's encoder (recording.encoders.StateEncoders): a live session and its MCAP file
-hold the same topics, schemas and bytes, so a Foxglove layout made on one opens the other. The
-SDK's typed channels (foxglove.channels) would be a second description of the same messages in
-protobuf, kept apart from the recording's; its raw channels take our schema and bytes as they are.
+from the recording's builders: the states' messages from recording.encoders.StateEncoders, the
+ICR picture (/archimede/regions) from recording.scene.SceneStream, the URDF
+(/robot_description) from recording.scene.robot_description. A live session and its MCAP file
+hold the same topics, schemas and bytes, so a Foxglove layout made on one opens the other.
 
 The control loop only hands over a reference: its tick hook stores the latest RoverState once per
 publishing period (`due` is the hook's `wanted` check, so the other ticks build no state) and
 wakes the thread, which encodes and logs. A slow encoder loses intermediate states, never the
-loop's time. The live-only /archimede/regions (app.foxglove_live.regions) rides along: the
-mode's ICR set on a mode change and every REGIONS_REPEAT_S, the ICRs with every state.
+loop's time; with no subscriber at all nothing is encoded. The SDK keeps no last message for a
+client that subscribes later, so a new subscription to /robot_description gets the URDF, and one
+to /archimede/regions the whole picture, with the next wake-up (the server listener below).
 
 Log times [ns]: the wall clock at the feed's first state plus RoverState.time, as a recording
 stamps them. Cost: about 0.2 ms to encode one state (measured), so 0.6 % of a core at 30 Hz.
@@ -24,22 +25,17 @@ import threading
 import time
 
 import foxglove
-from foxglove.channels import SceneUpdateChannel
 
 from backend.state import RoverState
 from kinematics import RoverGeometry
 from recording.encoders import StateEncoders
-from recording.schemas import channel_specs
-
-from .regions import REGIONS_TOPIC, RegionScene
+from recording.scene import SceneStream, robot_description
+from recording.schemas import REGIONS_TOPIC, ROBOT_DESCRIPTION_TOPIC, channel_specs
 
 log = logging.getLogger(__name__)
 
 #: How long stop() waits for the publishing thread [s].
 STOP_TIMEOUT = 2.0
-#: The mode's ICR set is sent again this often [s] besides on a mode change: the SDK keeps no
-#: last message for a client that subscribes later.
-REGIONS_REPEAT_S = 1.0
 
 
 class LiveFeed:
@@ -53,9 +49,10 @@ class LiveFeed:
         self._period = 1.0 / rate_hz
         self._name = name
         self._encoders = StateEncoders(geometry)
-        self._regions = RegionScene(geometry)
-        self._regions_channel: SceneUpdateChannel | None = None
-        self._regions_sent: tuple[str, float] | None = None  # (mode, monotonic time [s])
+        self._scene = SceneStream(geometry)
+        self._description = robot_description(geometry)
+        self._describe = threading.Event()  # a client subscribed to /robot_description
+        self._redraw = threading.Event()  # a client subscribed to /archimede/regions
         self._context = foxglove.Context()  # our channels only, not the SDK's global ones
         self._channels: dict[str, foxglove.Channel] = {}
         self._server: foxglove.WebSocketServer | None = None
@@ -78,8 +75,9 @@ class LiveFeed:
             self._channels[spec.topic] = foxglove.Channel(
                 spec.topic, schema=schema, message_encoding=spec.message_encoding, context=self._context
             )
-        self._regions_channel = SceneUpdateChannel(REGIONS_TOPIC, context=self._context)
-        self._server = foxglove.start_server(name=self._name, host="127.0.0.1", port=0, context=self._context)
+        self._server = foxglove.start_server(
+            name=self._name, host="127.0.0.1", port=0, context=self._context, server_listener=_Subscriptions(self)
+        )
         self._thread = threading.Thread(target=self._run, name="foxglove-feed", daemon=True)
         self._thread.start()
 
@@ -95,9 +93,6 @@ class LiveFeed:
         for channel in self._channels.values():
             channel.close()
         self._channels.clear()
-        if self._regions_channel is not None:
-            self._regions_channel.close()
-            self._regions_channel = None
 
     # -- the control loop's side: cheap, never blocks ------------------------------------------
     def due(self) -> bool:
@@ -115,8 +110,16 @@ class LiveFeed:
         while not self._stop.is_set():
             self._wake.wait()
             self._wake.clear()
+            if self._stop.is_set():
+                break
+            if self._describe.is_set():
+                self._describe.clear()
+                self._channels[ROBOT_DESCRIPTION_TOPIC].log(self._description, log_time=time.time_ns())
+            if self._redraw.is_set():
+                self._redraw.clear()
+                self._scene.resend()
             state = self._latest
-            if state is None or state is self._last or self._stop.is_set():
+            if state is None or state is self._last:
                 continue
             self._last = state
             try:
@@ -128,11 +131,32 @@ class LiveFeed:
         if self._offset_ns is None:
             self._offset_ns = time.time_ns() - round(state.time * 1e9)
         stamp_ns = self._offset_ns + round(state.time * 1e9)
+        if not any(channel.has_sinks() for channel in self._channels.values()):
+            return  # a new subscriber to the picture gets all of it (subscribed())
+        picture = self._scene.update(state, stamp_ns)
         for topic, payload in self._encoders.messages(state, stamp_ns):
             self._channels[topic].log(payload, log_time=stamp_ns)
-        now = time.monotonic()
-        if self._regions_sent is None or self._regions_sent[0] != state.mode or now - self._regions_sent[1] >= REGIONS_REPEAT_S:
-            self._regions_channel.log(self._regions.regions(state.mode, stamp_ns), log_time=stamp_ns)
-            self._regions_sent = (state.mode, now)
-        self._regions_channel.log(self._regions.icrs(state, stamp_ns), log_time=stamp_ns)
+        if picture is not None:
+            self._channels[REGIONS_TOPIC].log(picture, log_time=stamp_ns)
         self.published += 1
+
+    def subscribed(self, topic: str) -> None:
+        """A client subscribed to `topic` (any thread): send it what the SDK does not keep."""
+        if topic == ROBOT_DESCRIPTION_TOPIC:
+            self._describe.set()
+        elif topic == REGIONS_TOPIC:
+            self._redraw.set()
+        else:
+            return
+        self._wake.set()
+
+
+class _Subscriptions:
+    """The SDK server's listener (foxglove.websocket.ServerListener): tells the feed of new
+    subscriptions; called on the SDK's threads, so it only sets flags."""
+
+    def __init__(self, feed: LiveFeed) -> None:
+        self._feed = feed
+
+    def on_subscribe(self, client, channel) -> None:
+        self._feed.subscribed(channel.topic)

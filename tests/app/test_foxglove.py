@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import json
+import math
 import queue
 import re
 import socket
@@ -23,13 +24,18 @@ import threading
 import time
 
 import jsonschema
+import numpy as np
 import pytest
 import websockets.sync.client
 from mcap_ros2._dynamic import generate_dynamic
 from websockets.exceptions import InvalidStatus
 
+from description.drawing import RegionMesh, region_parts
+from description.robot import generate_urdf
+from kinematics import RoverGeometry
 from recording.schemas import channel_specs
 from tests.app.conftest import DEADLINE, repeating
+from tests.scene_messages import axle_ends, mode_of, protobuf_class, urdf_frames
 
 SUBPROTOCOL = "foxglove.websocket.v1"
 TOKEN = "correct-horse-battery"
@@ -175,13 +181,16 @@ def test_the_recording_channels_are_advertised_with_their_schemas(fox, client_fa
     assert "clientPublish" in client.server_info["capabilities"]
     assert {"json", "cdr"} <= set(client.server_info["supportedEncodings"])
     specs = {spec.topic: spec for spec in channel_specs()}
-    assert set(client.channels) == set(specs) | {"/archimede/regions"}  # the one live-only channel
+    assert set(client.channels) == set(specs)  # live and recorded: the same channels
+    assert {"/archimede/regions", "/robot_description"} <= set(specs)
     for topic, spec in specs.items():
         channel = client.channels[topic]
         assert (channel["encoding"], channel["schemaName"], channel["schemaEncoding"]) == (
             spec.message_encoding, spec.schema_name, spec.schema_encoding,
         ), topic
-        assert channel["schema"] == spec.schema_data.decode(), topic
+        # The protocol carries a binary (protobuf) schema in base64, a text one as it is.
+        schema = base64.b64decode(channel["schema"]) if spec.schema_encoding == "protobuf" else channel["schema"].encode()
+        assert schema == spec.schema_data, topic
 
 
 def test_a_subscription_receives_decodable_messages(fox, client_factory):
@@ -329,16 +338,20 @@ def test_a_configured_foxglove_origin_connects(fox_guarded, client_factory):
     assert "/archimede/drive" in client.channels
 
 
-def _protobuf_class(channel: dict):
-    """The message class of a protobuf channel, from its advertised FileDescriptorSet alone."""
-    descriptor_pb2 = pytest.importorskip("google.protobuf.descriptor_pb2")
-    from google.protobuf import descriptor_pool, message_factory
+def _scene_update(channel: dict):
+    return protobuf_class(channel["schemaName"], base64.b64decode(channel["schema"]))
 
-    files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
-    pool = descriptor_pool.DescriptorPool()
-    for file in files.file:
-        pool.Add(file)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+
+def _entities(client: FoxgloveClient, scene_update, until, deadline: float = DEADLINE) -> dict:
+    """Read SceneUpdates, keeping each entity id's latest, until `until(entities)` holds."""
+    seen: dict[str, object] = {}
+    end = time.monotonic() + deadline
+    while not until(seen):
+        assert time.monotonic() < end, f"the condition did not hold within {deadline} s; seen {sorted(seen)}"
+        _, _, payload = client.data()
+        for entity in scene_update.FromString(payload).entities:
+            seen[entity.id] = entity
+    return seen
 
 
 def test_the_mode_s_icr_set_is_a_scene_update(fox, client_factory):
@@ -347,22 +360,78 @@ def test_the_mode_s_icr_set_is_a_scene_update(fox, client_factory):
     assert (channel["encoding"], channel["schemaName"], channel["schemaEncoding"]) == (
         "protobuf", "foxglove.SceneUpdate", "protobuf",
     )
-    scene_update = _protobuf_class(channel)
+    scene_update = _scene_update(channel)
     with fox.client() as http:
         assert http.put("api/mode", json={"mode": "parallel"}).status_code == 200
     client.subscribe({1: "/archimede/regions"})
-    seen: dict[str, object] = {}
-    end = time.monotonic() + DEADLINE
-    while "regions" not in seen or "icr" not in seen:
-        assert time.monotonic() < end, f"only {sorted(seen)} seen within {DEADLINE} s"
-        _, _, payload = client.data()
-        for entity in scene_update.FromString(payload).entities:
-            if entity.id == "icr" or {kv.key: kv.value for kv in entity.metadata}.get("mode") == "parallel":
-                seen[entity.id] = entity
+    seen = _entities(client, scene_update, lambda e: "regions" in e and mode_of(e["regions"]) == "parallel" and "axles" in e)
     regions = seen["regions"]
     assert regions.frame_id == "base_link" and regions.frame_locked
-    assert regions.triangles and all(len(t.points) % 3 == 0 and t.points for t in regions.triangles)
+    meshes = [p for p in region_parts("parallel", RoverGeometry.archimede()) if isinstance(p, RegionMesh)]
+    assert [len(t.points) for t in regions.triangles] == [3 * len(m.faces) for m in meshes]
     assert regions.triangles[0].pose.position.z < 0.0  # on the ground, below base_link
+    assert {"icr", "axles", "wheel_velocity"} <= set(seen)
+
+
+def test_driving_from_foxglove_moves_the_axle_lines_to_the_icr_and_shows_the_arrows(fox, client_factory):
+    """The Teleop panel's Twist, seen in the picture: the four axle lines end at the projected
+    ICR once the wheels are steered about it, and each wheel has a velocity arrow."""
+    client = client_factory(fox)
+    scene_update = _scene_update(client.channels["/archimede/regions"])
+    with fox.client() as http:
+        assert http.put("api/mode", json={"mode": "general_ackermann"}).status_code == 200
+    client.advertise(4, "json")
+    client.subscribe({1: "/archimede/regions"})
+
+    def steered_about_the_icr(entities: dict) -> bool:
+        if not {"icr", "axles", "wheel_velocity"} <= set(entities) or len(entities["icr"].spheres) != 2:
+            return False
+        if len(entities["wheel_velocity"].arrows) != 4:  # standing (re-steering): no arrows
+            return False
+        projected = entities["icr"].spheres[1].pose.position
+        ends = axle_ends(entities["axles"])[:, 1]
+        return bool(np.all(np.hypot(ends[:, 0] - projected.x, ends[:, 1] - projected.y) < 0.01))
+
+    with client.publishing(4, twist_json(vx=0.15, wz=0.15)):  # an ICR 1 m to the left
+        seen = _entities(client, scene_update, steered_about_the_icr)
+        state = fox.state()
+    projected = seen["icr"].spheres[1].pose.position
+    assert (projected.x, projected.y) == pytest.approx((state["icr"]["x"], state["icr"]["y"]), abs=0.01)
+    # Each wheel rolls about the ICR: its arrow is square to the radius from the ICR, and the
+    # right (outer) wheels' arrows are longer than the left (inner) ones'.
+    arrows = seen["wheel_velocity"].arrows
+    for arrow in arrows:
+        tail, q = arrow.pose.position, arrow.pose.orientation
+        yaw = 2.0 * math.atan2(q.z, q.w)
+        radius = np.array([tail.x - projected.x, tail.y - projected.y])
+        assert abs(float(np.dot(radius / np.linalg.norm(radius), [math.cos(yaw), math.sin(yaw)]))) < 0.05
+    lengths = [a.shaft_length + a.head_length for a in arrows]
+    assert lengths[1] > lengths[0] and lengths[3] > lengths[2]
+    fox.wait_state(_stopped)
+
+
+def test_the_robot_description_is_the_urdf_on_the_tf_frames(fox, client_factory):
+    """/robot_description reaches every client that subscribes, however late, and its frames are
+    the ones /tf and /archimede/joint_states name."""
+    topics = {1: "/robot_description", 2: "/tf", 3: "/archimede/joint_states"}
+    for _ in range(2):  # a second client subscribes after the first has had it
+        client = client_factory(fox)
+        client.subscribe(topics)
+        decoded: dict[str, object] = {}
+        end = time.monotonic() + DEADLINE
+        while len(decoded) < len(topics):
+            assert time.monotonic() < end, f"only {sorted(decoded)} within {DEADLINE} s"
+            subscription, _, payload = client.data()
+            channel = client.channels[topics[subscription]]
+            decoded[channel["topic"]] = generate_dynamic(channel["schemaName"], channel["schema"])[channel["schemaName"]](payload)
+        client.close()
+    urdf = decoded["/robot_description"].data
+    assert urdf == generate_urdf(RoverGeometry.archimede())
+    root, links, movable = urdf_frames(urdf)
+    transforms = {t.child_frame_id: t.header.frame_id for t in decoded["/tf"].transforms}
+    assert root == "base_link" and transforms["base_link"] == "world"
+    assert "world" not in links  # tf's parent is not a link of the robot
+    assert set(decoded["/archimede/joint_states"].name) <= movable
 
 
 def test_a_busy_foxglove_port_is_one_line_and_exit_status_1():

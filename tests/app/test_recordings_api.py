@@ -20,8 +20,11 @@ import websockets.sync.client
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from description.drawing import RegionMesh, region_parts
+from kinematics import RoverGeometry
 from recording import MCAP_MAGIC, PROJECT_CHANNELS, STANDARD_CHANNELS, read_recording
 from tests.app.conftest import POLL_INTERVAL
+from tests.scene_messages import mode_of, protobuf_class
 
 #: Bound on waiting for a condition [s]; a healthy run meets it far sooner.
 DEADLINE = 20.0
@@ -198,6 +201,24 @@ def test_the_mcap_has_every_channel_and_decodes_with_standard_readers(recorded, 
     joint = next(reader.iter_decoded_messages(topics=["/archimede/joint_states"]))
     assert list(joint.decoded_message.name) == JOINTS
     assert joint.schema.name == "sensor_msgs/msg/JointState"
+
+
+def test_the_session_s_recording_shows_its_mode_s_regions_in_foxglove(recorded, downloaded):
+    """/archimede/regions: foxglove.SceneUpdates, decoded with the file's own protobuf schema,
+    whose "regions" entity is the session's mode's admissible set; the overlays come along."""
+    response, _path = downloaded
+    mode = recorded["before"]["mode"]
+    reader = make_reader(io.BytesIO(response.content))
+    entities: dict[str, list] = {}
+    for schema, _channel, message in reader.iter_messages(topics=["/archimede/regions"]):
+        scene_update = protobuf_class(schema.name, schema.data)
+        for entity in scene_update.FromString(message.data).entities:
+            entities.setdefault(entity.id, []).append(entity)
+    assert {"regions", "icr", "axles", "wheel_velocity"} <= set(entities)
+    assert {mode_of(entity) for entity in entities["regions"]} == {mode}
+    meshes = [p for p in region_parts(mode, RoverGeometry.archimede()) if isinstance(p, RegionMesh)]
+    assert [len(t.points) for t in entities["regions"][0].triangles] == [3 * len(m.faces) for m in meshes]
+    assert any(len(entity.arrows) == 4 for entity in entities["wheel_velocity"])  # it drove
 
 
 def test_reading_the_recording_back_gives_the_drive_the_server_reported(recorded, downloaded):
