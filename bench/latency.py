@@ -15,8 +15,12 @@ load generator competes with the server: its CPU says how much). `timer_baseline
 (other load), not the server's. `driver_send_late_ms` is how late the driver's own sends were
 behind their schedule: when it is large, the bench process itself was kept waiting.
 
-The cases run one after the other on one server: `driver_only` (no viewers), then `loaded`
-(--teleop-viewers, --viser-viewers). The analysis case (bench.latency_analysis; skipped with
+The cases run one after the other on one server, which serves Foxglove too (`--foxglove-port`):
+`driver_only` (no viewers, no Foxglove subscriber), `foxglove` (the same driver, and one
+Foxglove client subscribed to every channel: bench.latency_foxglove), then `loaded`
+(--teleop-viewers, --viser-viewers). The pair driver_only / foxglove is issue 13's "without
+slowing the loop": the loop's lateness with and without a Foxglove subscriber, same run, same
+server (`foxglove` in the result). The analysis case (bench.latency_analysis; skipped with
 --analysis-s 0) comes last.
 """
 
@@ -24,7 +28,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -32,6 +38,7 @@ import httpx
 
 from bench import machine
 from bench.latency_analysis import SYNTH_IDLE_S, analysis_case, synthesise_recording
+from bench.latency_foxglove import FoxgloveSubscriber
 from bench.latency_load import Session
 from bench.live import cpu_seconds, ms, start_server, start_timer, stats_ms, stop_server, timer_result
 
@@ -45,8 +52,12 @@ SECONDS = 20.0
 ANALYSIS_WINDOW_S = 8.0
 
 
-async def _case(url: str, pid: int, name: str, teleop: int, viser_count: int, seconds: float, drive_hz: float) -> dict:
-    async with Session(url, teleop, viser_count, drive_hz) as session:
+async def _case(url: str, pid: int, name: str, teleop: int, viser_count: int, seconds: float, drive_hz: float,
+                foxglove_port: int | None = None) -> dict:
+    """One window; with `foxglove_port`, a Foxglove subscriber to every channel runs through it."""
+    async with contextlib.AsyncExitStack() as stack:
+        session = await stack.enter_async_context(Session(url, teleop, viser_count, drive_hz))
+        fox = await stack.enter_async_context(FoxgloveSubscriber(foxglove_port)) if foxglove_port else None
         http, driver = session.http, session.driver
         timer = start_timer(seconds)
         overruns_before = (await http.get("api/diagnostics")).json()["overruns"]
@@ -56,6 +67,8 @@ async def _case(url: str, pid: int, name: str, teleop: int, viser_count: int, se
         viewers_before = cpu_seconds(viewers_pid) if viewers_pid else 0.0
         frames_before = driver.frames
         driver.reset()
+        if fox is not None:
+            fox.reset()
         driver.recording = True
         await asyncio.sleep(seconds)
         driver.recording = False
@@ -65,6 +78,11 @@ async def _case(url: str, pid: int, name: str, teleop: int, viser_count: int, se
         frames = driver.frames - frames_before
         diagnostics = (await http.get("api/diagnostics", params={"window_s": min(seconds, 60.0)})).json()
         timer_ms = await asyncio.to_thread(timer_result, timer)
+        subscriber = None if fox is None else {
+            "channels": fox.channels,
+            "messages_per_s": round(fox.messages / wall, 1),
+            "kbytes_per_s": round(fox.bytes / wall / 1e3, 1),
+        }
     return {
         "case": name,
         "teleop_viewers": teleop,
@@ -83,6 +101,7 @@ async def _case(url: str, pid: int, name: str, teleop: int, viser_count: int, se
         "viewers_cpu_percent": round(100.0 * viewers_cpu / wall, 1),
         "driver_cpu_percent": round(100.0 * own / wall, 1),
         "timer_baseline_ms": timer_ms,
+        "foxglove_subscriber": subscriber,
     }
 
 
@@ -95,11 +114,14 @@ def measure(teleop_viewers: int = TELEOP_VIEWERS, viser_viewers: int = VISER_VIE
         if analysis_s:
             # Written before the server starts, so the synthesis does not load the machine during a case.
             recording = Path(recordings) / synthesise_recording(Path(recordings), analysis_s, 100.0)
-        proc, url, startup = start_server("--recordings", recordings)
+        announced: list[str] = []
+        proc, url, startup = start_server("--recordings", recordings, "--foxglove-port", "0", announced=announced)
         try:
             info = httpx.get(url + "api/info", timeout=10.0).json()
-            cases = [asyncio.run(_case(url, proc.pid, name, teleop, viser_count, seconds, drive_hz))
-                     for name, teleop, viser_count in (("driver_only", 0, 0), ("loaded", teleop_viewers, viser_viewers))]
+            fox_port = _foxglove_port(announced)
+            plan = (("driver_only", 0, 0, None), ("foxglove", 0, 0, fox_port), ("loaded", teleop_viewers, viser_viewers, None))
+            cases = [asyncio.run(_case(url, proc.pid, name, teleop, viser_count, seconds, drive_hz, port))
+                     for name, teleop, viser_count, port in plan]
             analysis = None
             if recording is not None:
                 analysis = asyncio.run(analysis_case(url, proc.pid, recording, analysis_s,
@@ -107,6 +129,7 @@ def measure(teleop_viewers: int = TELEOP_VIEWERS, viser_viewers: int = VISER_VIE
         finally:
             shutdown = stop_server(proc)
     loaded = cases[-1]["latency_ms"]["p99"]
+    without, with_ = cases[0]["loop_lateness_ms"], cases[1]["loop_lateness_ms"]
     return {
         "bench": "latency",
         "control_rate_hz": info["control_rate_hz"],
@@ -120,11 +143,28 @@ def measure(teleop_viewers: int = TELEOP_VIEWERS, viser_viewers: int = VISER_VIE
         "shutdown_s": round(shutdown, 2),
         "shutdown_exit_code": proc.returncode,
         "cases": cases,
+        "foxglove": {
+            "loop_lateness_ms": {
+                "without_subscriber": {"p50": without.get("p50"), "p99": without.get("p99")},
+                "with_subscriber": {"p50": with_.get("p50"), "p99": with_.get("p99")},
+            },
+            "subscriber": cases[1]["foxglove_subscriber"],
+        },
         "analysis": analysis,
     }
 
 
+def _foxglove_port(lines: list[str]) -> int:
+    for line in lines:
+        match = re.search(r"Archimede Foxglove: ws://127\.0\.0\.1:(\d+)/", line)
+        if match:
+            return int(match.group(1))
+    raise RuntimeError(f"the server announced no Foxglove port: {lines}")
+
+
 def _load(case: dict) -> str:
+    if case.get("foxglove_subscriber"):
+        return f"driver at {case['drive_hz']:g} Hz and a Foxglove subscriber to every channel"
     if not (case["teleop_viewers"] or case["viser_viewers"]):
         return f"driver at {case['drive_hz']:g} Hz alone"
     return f"driver at {case['drive_hz']:g} Hz, {case['teleop_viewers']} teleop + {case['viser_viewers']} viser viewers"
@@ -149,6 +189,13 @@ def figures(result: dict) -> list[dict]:
             f(f"{n}.timer_baseline_p99_ms", f"{load}: bare 100 Hz sleep loop's lateness p99 (the machine)",
               case["timer_baseline_ms"]["p99"], "ms"),
         ]
+    fox = result.get("foxglove")
+    if fox:
+        for key, label in (("without_subscriber", "without"), ("with_subscriber", "with")):
+            lateness = fox["loop_lateness_ms"][key]
+            for p in ("p50", "p99"):
+                items.append(f(f"foxglove.loop_lateness_{p}_{key}_ms",
+                               f"control-loop lateness {p}, driver alone, {label} a Foxglove subscriber", lateness[p], "ms"))
     items.append(f("meets_target", f"loaded command→state p99 ≤ {result['target_p99_ms']:g} ms", result["meets_target"], ""))
     analysis = result.get("analysis")
     if analysis:

@@ -58,8 +58,10 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def start_server(*args: str) -> tuple[subprocess.Popen, str, float]:
-    """`archimede serve --port 0 ARGS` (simulation); the process, its URL and its start-up time [s]."""
+def start_server(*args: str, announced: list[str] | None = None) -> tuple[subprocess.Popen, str, float]:
+    """`archimede serve --port 0 ARGS` (simulation); the process, its URL and its start-up time [s].
+    `announced`, when given, receives the lines the server printed up to its URL (the Foxglove
+    server's URL comes before it)."""
     started = time.monotonic()
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", "0", *args],
@@ -70,6 +72,8 @@ def start_server(*args: str) -> tuple[subprocess.Popen, str, float]:
     )
     match = None
     for line in proc.stdout:  # the URL line comes once the server accepts connections
+        if announced is not None:
+            announced.append(line)
         match = re.search(r"http://127\.0\.0\.1:\d+/", line)
         if match is not None:
             break

@@ -162,7 +162,9 @@ def _latency_table(entry: dict) -> list[str]:
     ]
     for case in result["cases"]:
         latency, lateness = case["latency_ms"], case["loop_lateness_ms"]
-        if case["teleop_viewers"] or case["viser_viewers"]:
+        if case.get("foxglove_subscriber"):
+            load = "a Foxglove subscriber to every channel"
+        elif case["teleop_viewers"] or case["viser_viewers"]:
             load = f"{case['teleop_viewers']} teleop + {case['viser_viewers']} viser viewers"
         else:
             load = "no viewers"
@@ -173,6 +175,17 @@ def _latency_table(entry: dict) -> list[str]:
             f"{_number(case['server_cpu_percent'])} % of a core | {_number(case['viewers_cpu_percent'])} % of a core | "
             f"{_number(case['timer_baseline_ms']['p99'])} ms |"
         )
+    fox = result.get("foxglove")
+    if fox and fox.get("subscriber"):
+        without, with_ = fox["loop_lateness_ms"]["without_subscriber"], fox["loop_lateness_ms"]["with_subscriber"]
+        sub = fox["subscriber"]
+        lines += [
+            "",
+            f"Foxglove: control-loop lateness p50 / p99 {_number(without['p50'])} / {_number(without['p99'])} ms "
+            f"without a Foxglove subscriber, {_number(with_['p50'])} / {_number(with_['p99'])} ms with one subscribed "
+            f"to all {sub['channels']} channels ({_number(sub['messages_per_s'])} messages/s, "
+            f"{_number(sub['kbytes_per_s'])} kB/s), same server, same driver, back to back.",
+        ]
     analysis = result.get("analysis")
     if analysis:
         idle, alongside = analysis["idle"], analysis["alongside"]

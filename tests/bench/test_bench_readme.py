@@ -269,3 +269,25 @@ def test_bench_all_skips_the_page_bench_without_chromium_and_keeps_the_file(tmp_
     assert bench_all.main(["--only", "page", "--json", str(path)]) == 0
     assert "bench page: skipped:" in capsys.readouterr().err
     assert not path.exists()
+
+
+def test_the_foxglove_pair_is_a_row_a_sentence_and_four_figures():
+    """The latency bench's with/without-a-Foxglove-subscriber lateness, as the README and
+    docs/bench.json show it (a result from before the pair existed shows neither)."""
+    result = _latency_result()
+    assert not any(key.startswith("foxglove.") for key in (item["key"] for item in latency.figures(result)))
+    assert not any("Foxglove" in line for line in readme._latency_table({"result": result}))
+    fox_case = {**result["cases"][0], "case": "foxglove", "loop_lateness_ms": {"p50": 0.2, "p99": 3.1, "max": 6.0},
+                "foxglove_subscriber": {"channels": 19, "messages_per_s": 580.0, "kbytes_per_s": 95.0}}
+    result["cases"].insert(1, fox_case)
+    result["foxglove"] = {
+        "loop_lateness_ms": {"without_subscriber": {"p50": 0.12, "p99": 2.5}, "with_subscriber": {"p50": 0.2, "p99": 3.1}},
+        "subscriber": fox_case["foxglove_subscriber"],
+    }
+    figures = {item["key"]: item["value"] for item in latency.figures(result)}
+    assert (figures["foxglove.loop_lateness_p99_without_subscriber_ms"], figures["foxglove.loop_lateness_p99_with_subscriber_ms"]) == (2.5, 3.1)
+    assert figures["foxglove.loop_lateness_p50_with_subscriber_ms"] == 0.2
+    lines = readme._latency_table({"result": result})
+    assert any(line.startswith("| driver at 50 Hz, a Foxglove subscriber to every channel | ") for line in lines)
+    assert any("0.12 / 2.5 ms without a Foxglove subscriber, 0.2 / 3.1 ms with one subscribed to all 19 channels" in line
+               for line in lines)
