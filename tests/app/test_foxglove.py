@@ -434,6 +434,17 @@ def test_the_robot_description_is_the_urdf_on_the_tf_frames(fox, client_factory)
     assert set(decoded["/archimede/joint_states"].name) <= movable
 
 
+def test_the_urdf_is_served_at_a_url_behind_the_guard(fox):
+    """For Foxglove's URDF layer with source URL: GET /api/robot_description, the same text as
+    /robot_description; a request naming a foreign Host (DNS rebinding) gets nothing."""
+    with fox.client() as http:
+        served = http.get("api/robot_description")
+        rebound = http.get("api/robot_description", headers={"Host": "evil.example"})
+    assert served.status_code == 200 and served.headers["content-type"].startswith("application/xml")
+    assert served.text == generate_urdf(RoverGeometry.archimede())
+    assert rebound.status_code == 403 and "<robot" not in rebound.text
+
+
 def test_a_busy_foxglove_port_is_one_line_and_exit_status_1():
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
