@@ -15,7 +15,7 @@ frame, x forward, y left. Entities have fixed ids, so each update replaces the o
 - "regions": the mode's admissible ICR set (fills, line-shaped sets, points, heading fans);
   metadata names the mode;
 - "icr": the commanded and projected ICR (a ball on a pin and a ring on the ground each, as in
-  the viser scene), and the segment between them; absent at infinity or beyond ICR_DRAW_LIMIT;
+  the viser scene), and the segment between them (its last line); absent at infinity or beyond ICR_DRAW_LIMIT;
 - "axles": each wheel's axle line, ending where it passes the projected ICR (all four meet
   there once the wheels are steered about it), short stubs while translating;
 - "wheel_velocity": each wheel's contact velocity, one second of travel (none when standing).
@@ -48,7 +48,6 @@ from description.drawing import (
     RegionLines,
     RegionMesh,
     RegionPoint,
-    annular_sector,
     axle_segments,
     finite_icr,
     region_parts,
@@ -92,6 +91,8 @@ OVERLAY_RATE_HZ = 30.0
 CHANGE_RESOLUTION = 1e-3
 #: Commanded and projected ICRs closer than this are one point: no segment between them [m].
 SAME_POINT = 1e-6
+#: Points of an ICR marker's ring on the ground.
+RING_POINTS = 24
 
 ENTITY_IDS = ("regions", "icr", "axles", "wheel_velocity")
 
@@ -133,11 +134,13 @@ class SceneBuilder:
         self._ground = _at(0.0, 0.0, self._ground_z)
         self._origin = _at(0.0, 0.0, 0.0)  # a pose on every primitive: an absent one is not identity in protobuf
         self._cache: dict[str, tuple[list, list, list]] = {}
-        ring_vertices, ring_faces = annular_sector(
-            0.0, 2.0 * math.pi, ICR_RING_RADII[0] * ICR_MARKER_RADIUS, ICR_RING_RADII[1] * ICR_MARKER_RADIUS, steps=24
-        )
-        ring_vertices[:, 2] = LIFT_LINES
-        self._ring = ring_vertices[ring_faces.reshape(-1)]
+        # The viser scene's ring (an annulus mesh) as a closed line as wide as the annulus: the
+        # same look in 24 points instead of 144 triangle corners, at the overlays' 30 Hz.
+        inner, outer = (r * ICR_MARKER_RADIUS for r in ICR_RING_RADII)
+        angles = np.linspace(0.0, 2.0 * math.pi, RING_POINTS, endpoint=False)
+        middle = 0.5 * (inner + outer)
+        self._ring = np.stack([middle * np.cos(angles), middle * np.sin(angles), np.full_like(angles, LIFT_LINES)], axis=1)
+        self._ring_width = outer - inner
 
     def _entity(self, entity_id: str, stamp_ns: int, **primitives) -> SceneEntity:
         return SceneEntity(
@@ -177,7 +180,7 @@ class SceneBuilder:
 
     def icrs(self, commanded: tuple[float, float] | None, projected: tuple[float, float] | None, stamp_ns: int) -> SceneEntity:
         """The commanded and projected ICR [m] (None: not drawn) and the segment between them."""
-        spheres, lines, triangles = [], [], []
+        spheres, lines = [], []
         for icr, rgb in ((commanded, ICR_COMMANDED_COLOUR), (projected, ICR_PROJECTED_COLOUR)):
             if icr is None:
                 continue
@@ -188,15 +191,17 @@ class SceneBuilder:
             lines.append(LinePrimitive(
                 type=LinePrimitiveLineType.LineList, pose=self._origin, thickness=ICR_PIN_THICKNESS, points=pin, color=colour,
             ))
-            ring = self._ring + (x, y, self._ground_z)
-            triangles.append(TriangleListPrimitive(pose=self._origin, points=_points(ring), color=colour))
+            lines.append(LinePrimitive(
+                type=LinePrimitiveLineType.LineLoop, pose=self._origin, thickness=self._ring_width,
+                points=_points(self._ring + (x, y, self._ground_z)), color=colour,
+            ))
         if commanded is not None and projected is not None and math.dist(commanded, projected) > SAME_POINT:
             segment = _points(_lift([commanded, projected], self._ground_z + LIFT_LINES))
             lines.append(LinePrimitive(
                 type=LinePrimitiveLineType.LineList, pose=self._origin, thickness=ICR_PROJECTION_THICKNESS, points=segment,
                 color=_colour(ICR_COMMANDED_COLOUR),
             ))
-        return self._entity("icr", stamp_ns, spheres=spheres, lines=lines, triangles=triangles)
+        return self._entity("icr", stamp_ns, spheres=spheres, lines=lines)
 
     def axles(self, steer, projected: tuple[float, float] | None, stamp_ns: int) -> SceneEntity:
         """Each wheel's axle line for the steering angles `steer` (4,) [rad]."""
