@@ -264,12 +264,24 @@ class StrengthField:
         magnitude = (2.0 * math.pi / length) * rng.uniform(0.5, 1.5, _FIELD_WAVES)
         self._k = np.stack([magnitude * np.cos(angle), magnitude * np.sin(angle)])  # (2, M)
         self._phase = rng.uniform(0.0, 2.0 * math.pi, _FIELD_WAVES)
-        self._gain = cv * math.sqrt(2.0 / _FIELD_WAVES)
+        # The gain folded into the sum over the waves: one matrix-vector product instead of a
+        # sum and a scaling (the simulator evaluates the field at 48 Hz for four points, where
+        # numpy's per-call cost is the whole cost). `@` keeps the GIL at these sizes; np.dot of
+        # 1-D arrays releases it, which starves SimBackend's neighbours (sim/NOTES.md).
+        self._gains = np.full(_FIELD_WAVES, cv * math.sqrt(2.0 / _FIELD_WAVES))
+
+    def _deviation(self, xy) -> np.ndarray:
+        """cv * g at ground points xy (k, 2) [m], before the clip."""
+        return np.cos(np.asarray(xy, dtype=float) @ self._k + self._phase) @ self._gains
 
     def __call__(self, xy: np.ndarray) -> np.ndarray:
         """Multipliers (k,) [-] at ground points xy (k, 2) [m]."""
-        waves = np.cos(np.asarray(xy, dtype=float) @ self._k + self._phase)
-        return np.clip(1.0 + self._gain * waves.sum(axis=-1), *_FIELD_CLIP)
+        return np.minimum(np.maximum(1.0 + self._deviation(xy), _FIELD_CLIP[0]), _FIELD_CLIP[1])
+
+    def at(self, points) -> list[float]:
+        """The same multipliers as __call__, as Python floats, for a few points [(x, y), ...] [m]."""
+        low, high = _FIELD_CLIP
+        return [min(max(1.0 + d, low), high) for d in self._deviation(points).tolist()]
 
 
 class SlipModel:
@@ -311,18 +323,27 @@ class SlipModel:
             limit = limit * self.strength(contact_xy)
         return limit
 
-    def traction_ratio(self, drive_force: float, normal_forces: np.ndarray, contact_xy: np.ndarray | None = None) -> float:
+    def traction_ratio(self, drive_force: float, normal_forces, contact_xy=None) -> float:
         """rho [-] of the wheels on the ground: net driving force [N] (driving only, < 0 counts
         as 0) plus their compaction resistance, over the sum of their thrust limits.
 
         normal_forces [N]: the loaded, rolling wheels' normal forces; contact_xy (k, 2) [m]:
         where they touch the ground (None: mean strength).
         """
-        n = np.asarray(normal_forces, dtype=float)
-        demand = max(float(drive_force), 0.0) + self.soil.rolling_resistance * float(np.sum(n))
-        return demand / float(np.sum(self.thrust_limit(n, contact_xy)))
+        # Python floats over the (at most four) wheels: the simulator calls this at 48 Hz, and
+        # numpy's per-call cost on 4-element arrays was most of the slip model's time. Same
+        # operations in the same order as thrust_limit, so the same values.
+        normals = [float(v) for v in normal_forces]
+        demand = max(float(drive_force), 0.0) + self.soil.rolling_resistance * sum(normals)
+        eta, cohesion_force, tan_phi = self.grousers.thrust_factor, self.soil.cohesion * self.contact_area, self._tan_phi
+        limits = [eta * (cohesion_force + n * tan_phi) for n in normals]
+        if self.strength is not None and contact_xy is not None:
+            limits = [limit * g for limit, g in zip(limits, self.strength.at(contact_xy))]
+        return demand / sum(limits)
 
-    def slip(self, traction_ratio: np.ndarray) -> np.ndarray:
-        """Steady-state slip s [-] in [0, MAX_SLIP] for traction ratios rho [-]."""
+    def slip(self, traction_ratio: float | np.ndarray) -> float | np.ndarray:
+        """Steady-state slip s [-] in [0, MAX_SLIP] for traction ratios rho [-] (a float for a float)."""
+        if isinstance(traction_ratio, float):  # the simulator's case: one ratio for all wheels
+            return min(float(np.interp(traction_ratio, self._table_ratio, self._table_slip)), MAX_SLIP)
         rho = np.asarray(traction_ratio, dtype=float)
         return np.minimum(np.interp(rho, self._table_ratio, self._table_slip), MAX_SLIP)

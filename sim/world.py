@@ -244,10 +244,10 @@ class SimWorld:
         self._steer_goal = np.zeros(4)
         self._speed_goal = np.zeros(4)
         self._slip = np.zeros(4)
-        self._normal_force = np.zeros(4)
+        self._normal_force = [0.0, 0.0, 0.0, 0.0]  # filtered, per wheel [N]
         self._drive_force = 0.0
         self._traction_ratio = 0.0
-        self._contact_xy = np.zeros((4, 2))
+        self._contact_xy = [(0.0, 0.0)] * 4  # where each wheel last touched the ground [m]
         self._torque = np.zeros(4)
         self._wheel_motor_dirty = True
         self._slip_countdown = 0
@@ -333,35 +333,49 @@ class SimWorld:
             self._step_once()
 
     def _update_slip(self) -> None:
+        # Python floats over the four wheels: numpy's per-call cost on 4-element arrays was most of
+        # this method's time (25 us a call, as long as half a physics step).
         model = self._slip_model
-        normal = np.zeros(4)
+        normal = [0.0, 0.0, 0.0, 0.0]
         where = self._contact_xy
+        slots = self._wheel_link_slot
         for contact in p.getContactPoints(bodyA=self.rover_id, physicsClientId=self._client):
-            slot = self._wheel_link_slot.get(contact[3])
+            slot = slots.get(contact[3])
             if slot is not None:
                 normal[slot] += contact[9]
                 where[slot] = contact[6][:2]
-        goal = self._speed_goal
+        goal = self._speed_goal.tolist()
         # With four velocity-controlled wheels on rigid contacts the torque split between them is
         # statically indeterminate (the solver moves it between the axles from step to step), but
         # the total is not: the model takes the rover's net drive force, shared in proportion to
         # each wheel's thrust limit (equal mobilisation, which identical wheels reach in steady
         # state). Inputs are low-pass filtered; the JH inverse of raw spikes would saturate.
-        net_force = float(np.dot(self._torque, np.sign(goal))) / self.geometry.wheel_radius
-        self._normal_force += self._alpha * (normal - self._normal_force)
-        self._drive_force += self._alpha * (net_force - self._drive_force)
-        rolling = (np.abs(goal) > STOPPED_WHEEL_SPEED) & (self._normal_force > MIN_NORMAL_FORCE)
-        if np.any(rolling):
+        net_torque = 0.0
+        for torque, speed in zip(self._torque.tolist(), goal):
+            if speed > 0.0:
+                net_torque += torque
+            elif speed < 0.0:
+                net_torque -= torque
+        alpha = self._alpha
+        filtered = self._normal_force
+        for i in range(4):
+            filtered[i] += alpha * (normal[i] - filtered[i])
+        self._drive_force += alpha * (net_torque / self.geometry.wheel_radius - self._drive_force)
+        rolling = [i for i in range(4) if abs(goal[i]) > STOPPED_WHEEL_SPEED and filtered[i] > MIN_NORMAL_FORCE]
+        if rolling:
             self._traction_ratio = model.traction_ratio(
-                self._drive_force, self._normal_force[rolling], self._contact_xy[rolling]
+                self._drive_force, [filtered[i] for i in rolling], [where[i] for i in rolling]
             )
-            self._slip = np.where(rolling, model.slip(self._traction_ratio), 0.0)
+            slip = model.slip(self._traction_ratio)
+            slips = [slip if i in rolling else 0.0 for i in range(4)]
         else:
             self._traction_ratio = 0.0
-            self._slip = np.zeros(4)
+            slips = [0.0, 0.0, 0.0, 0.0]
+        self._slip = np.array(slips)
         p.setJointMotorControlArray(
-            self.rover_id, self._wheel_joints, p.VELOCITY_CONTROL, targetVelocities=(goal * (1.0 - self._slip)).tolist(),
-            forces=self._torque_cap, physicsClientId=self._client,
+            self.rover_id, self._wheel_joints, p.VELOCITY_CONTROL,
+            targetVelocities=[g * (1.0 - s) for g, s in zip(goal, slips)], forces=self._torque_cap,
+            physicsClientId=self._client,
         )
 
     def _step_once(self) -> None:
@@ -457,7 +471,7 @@ class SimWorld:
             "wheel_rate": self._wheel_qd.copy(),
             "torque": self._torque.copy(),
             "slip": self._slip.copy(),
-            "normal_force": self._normal_force.copy(),
+            "normal_force": np.array(self._normal_force),
             "traction_ratio": np.array(self._traction_ratio),
             "bogie": np.array([bogie[0][0], bogie[1][0]]),
         }
