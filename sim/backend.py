@@ -30,9 +30,11 @@ stamps are simulation time [s], which (like the encoder counts) runs on across r
 from __future__ import annotations
 
 import collections
+import ctypes
 import dataclasses
 import logging
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -59,10 +61,26 @@ JOIN_TIMEOUT = 10.0
 #: GIL_PAUSE [s]. PyBullet keeps the GIL while it steps, so otherwise every other thread of the
 #: process gets it back after each blocking call (a sleep, a lock, a read) only by forcing a
 #: switch after sys.getswitchinterval() (5 ms), and not even then if numpy's BLAS calls in the
-#: step keep releasing and retaking it (seconds, sim/NOTES.md). A pause lasts about 0.1-0.2 ms
-#: here (timer slack), some 5-10 % of fast mode's speed.
+#: step keep releasing and retaking it (seconds, sim/NOTES.md). With Linux's default timer slack
+#: (50 us) a pause lasted 85-200 us, 4-10 % of fast mode's speed; the sim thread sets its own
+#: slack to SIM_TIMER_SLACK, and a pause lasts ~30 us.
 GIL_SLICE = 0.002
 GIL_PAUSE = 2e-5
+#: The sim thread's timer slack [ns] on Linux (prctl PR_SET_TIMERSLACK): how late the kernel may
+#: end its timed waits to batch wake-ups. Also keeps real-time pacing to the microsecond.
+SIM_TIMER_SLACK = 1000
+_PR_SET_TIMERSLACK = 29
+
+
+def _set_thread_timer_slack(nanoseconds: int) -> bool:
+    """Set the calling thread's timer slack (Linux only); False where that is not possible."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return False
+    return prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(nanoseconds), 0, 0, 0) == 0
 
 
 class SimBackend(Backend):
@@ -107,9 +125,12 @@ class SimBackend(Backend):
         self._published = threading.Condition(self._lock)  # notified at every publish
         self._publications = 0
         self._pending_resets: collections.deque[tuple[float, float, float] | None] = collections.deque()
-        # (command, time received on `clock` [s]) or None. One attribute, so the sim thread reads
-        # it without the lock: a lock it took every step starved other threads (see _loop).
-        self._held: tuple[WheelCommand, float] | None = None
+        # (command, time received on `clock` [s], its goals and stamp all finite) or None. One
+        # attribute, so the sim thread reads it without the lock: a lock it took every step
+        # starved other threads (see _loop). Finiteness is checked once here, in the sender's
+        # thread: WheelCommand.is_finite costs ~4 us (three numpy reductions), and the sim
+        # thread looks at the held command every step (a tenth of a step's cost).
+        self._held: tuple[WheelCommand, float, bool] | None = None
         self._applied: WheelCommand | None = None  # sim thread only
         self._stamp_offset = 0.0  # sim thread only: backend time before the last reset [s]
         self._angle_offset = np.zeros(4)  # sim thread only: encoder counts before it [rad]
@@ -151,7 +172,7 @@ class SimBackend(Backend):
         """Hand over the latest command; the sim thread checks it for staleness at every step."""
         if not isinstance(command, WheelCommand):
             raise ValueError(f"send() takes a backend.interface.WheelCommand, got {type(command).__name__}")
-        self._held = (command, self._clock())
+        self._held = (command, self._clock(), command.is_finite)
 
     def latest(self) -> Telemetry | None:
         return self._telemetry
@@ -291,6 +312,7 @@ class SimBackend(Backend):
         return SimWorld(self.config)
 
     def _run(self) -> None:
+        _set_thread_timer_slack(SIM_TIMER_SLACK)
         try:
             world = self._make_world()
         except BaseException as error:  # report to start(), in the caller's thread
@@ -334,7 +356,7 @@ class SimBackend(Backend):
             # Telemetry at publish_every steps, but in fast mode no more often in wall time than
             # in real time: nobody reads the latest sample faster than that, and building one
             # costs a third of a physics step (at 40-120x real time it took a fifth of the time).
-            if world.step_index % self.publish_every == 0 and (self.realtime or now >= publish_at):
+            if (self.realtime or now >= publish_at) and world.step_index % self.publish_every == 0:
                 self._publish(world)
                 publish_at = now + publish_period
             if window_steps >= RATE_WINDOW:
@@ -384,13 +406,13 @@ class SimBackend(Backend):
     def _apply_command(self, world: SimWorld) -> None:
         now = self._clock()
         held, armed = self._held, self._armed
-        command, received = held if held is not None else (None, now)
+        command, received, finite = held if held is not None else (None, now, True)
         timeout = self.command_timeout
         if command is None:
             state = "none"
         elif not armed:
             state = "disarmed"
-        elif not command.is_finite:
+        elif not finite:
             state = "non_finite"
         elif now - command.stamp > timeout or now - received > timeout:
             state = "stale"
