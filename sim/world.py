@@ -333,8 +333,7 @@ class SimWorld:
             self._step_once()
 
     def _update_slip(self) -> None:
-        # Python floats over the four wheels: numpy's per-call cost on 4-element arrays was most of
-        # this method's time (25 us a call, as long as half a physics step).
+        # Python floats: numpy's per-call cost on 4-element arrays was most of this method's time.
         model = self._slip_model
         normal = [0.0, 0.0, 0.0, 0.0]
         where = self._contact_xy
@@ -350,27 +349,18 @@ class SimWorld:
         # the total is not: the model takes the rover's net drive force, shared in proportion to
         # each wheel's thrust limit (equal mobilisation, which identical wheels reach in steady
         # state). Inputs are low-pass filtered; the JH inverse of raw spikes would saturate.
-        net_torque = 0.0
-        for torque, speed in zip(self._torque.tolist(), goal):
-            if speed > 0.0:
-                net_torque += torque
-            elif speed < 0.0:
-                net_torque -= torque
-        alpha = self._alpha
-        filtered = self._normal_force
-        for i in range(4):
-            filtered[i] += alpha * (normal[i] - filtered[i])
+        net_torque = sum(t if g > 0.0 else -t for t, g in zip(self._torque.tolist(), goal) if g != 0.0)
+        alpha, filtered = self._alpha, self._normal_force
+        for i, n in enumerate(normal):
+            filtered[i] += alpha * (n - filtered[i])
         self._drive_force += alpha * (net_torque / self.geometry.wheel_radius - self._drive_force)
         rolling = [i for i in range(4) if abs(goal[i]) > STOPPED_WHEEL_SPEED and filtered[i] > MIN_NORMAL_FORCE]
-        if rolling:
-            self._traction_ratio = model.traction_ratio(
-                self._drive_force, [filtered[i] for i in rolling], [where[i] for i in rolling]
-            )
-            slip = model.slip(self._traction_ratio)
-            slips = [slip if i in rolling else 0.0 for i in range(4)]
-        else:
-            self._traction_ratio = 0.0
-            slips = [0.0, 0.0, 0.0, 0.0]
+        self._traction_ratio = (
+            model.traction_ratio(self._drive_force, [filtered[i] for i in rolling], [where[i] for i in rolling])
+            if rolling else 0.0
+        )
+        slip = model.slip(self._traction_ratio) if rolling else 0.0
+        slips = [slip if i in rolling else 0.0 for i in range(4)]
         self._slip = np.array(slips)
         p.setJointMotorControlArray(
             self.rover_id, self._wheel_joints, p.VELOCITY_CONTROL,
