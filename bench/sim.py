@@ -2,7 +2,9 @@
 
 Real-time factor = simulated seconds / wall seconds of SimWorld.step while the rover drives
 (2.5 rad/s, steering goals changing every second), on flat ground, a 15 deg incline and the
-seeded 256 x 256 heightfield; hard ground, and loose soil A where the slip model runs too.
+seeded 256 x 256 heightfield; hard ground, and loose soil A where the slip model runs too. Each
+runs SimConfig's default solver iterations: SOLVER_ITERATIONS (50) on the planes,
+HEIGHTFIELD_SOLVER_ITERATIONS (30) on the heightfield, where more stopped improving the result.
 `rtf_backend_flat` is the threaded SimBackend in as-fast-as-possible mode (telemetry published
 every 2 steps); `backend_wake_delay_ms_p50` / `_max` is how late another thread of the process
 wakes from a 10 ms sleep while that backend runs (waiting for the GIL, which PyBullet holds while

@@ -10,6 +10,9 @@ Actuators are the XM430 servos: steering in position control (stall torque 4.1 N
 goals clamped to +-4.8 rad/s). On a deformable soil the drive goals pass through the
 Janosi-Hanamoto slip model (sim/soils.py): the wheel rolls at omega * (1 - s) while its
 encoder reports omega.
+
+One module of ~520 lines: building, actuating, stepping and reading the world all act on the
+one physics client and the rover's joint indices it holds.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import pybullet as p
 
 from backend.interface import WHEEL_NAMES, Pose3D, Telemetry
 from description.robot import WHEEL_WIDTH, pivot_height, urdf_path
-from description.terrain import FlatTerrain, Terrain
+from description.terrain import FlatTerrain, HeightfieldTerrain, Terrain
 from kinematics.geometry import ARCHIMEDE_SERVO_TORQUE, RoverGeometry
 from kinematics.rotations import quat_from_matrix, to_xyzw
 from sim.sensors import Encoders, SensorConfig
@@ -57,6 +60,13 @@ BOGIE_GEAR_ERP = 0.2
 #: Ratio of the bogie gear: in PyBullet's JOINT_GEAR, +1 makes the two joints turn in opposite
 #: directions (measured; -1 makes them turn together, i.e. no differential).
 BOGIE_GEAR_RATIO = 1.0
+#: Solver iterations per step when SimConfig.solver_iterations is None. On planes the solver
+#: converges in ~15 (level) to 35-62 (inclines) iterations. On the rough heightfield it stagnates
+#: (residual ~5e-3 from iteration 10 to 50; ~300 reach PyBullet's threshold): iterations 31-50
+#: moved a 2.1 m drive's end by 0.8-1.0 mm, its 50-iteration end being 1.8-11 mm from the
+#: converged one (3 seeds), for a third of the step's cost.
+SOLVER_ITERATIONS = 50
+HEIGHTFIELD_SOLVER_ITERATIONS = 30
 #: Steering servo position-loop gains (PyBullet POSITION_CONTROL, dimensionless).
 STEER_POSITION_GAIN = 0.3
 STEER_VELOCITY_GAIN = 1.0
@@ -76,7 +86,8 @@ class SimConfig:
         (EAC-1A, high grousers). wheel_set: "low_grousers" | "high_grousers" | None (the
         setup's, else low grousers).
     sensors: the encoder model. start_pose: (x [m], y [m], yaw [rad]) in the world frame.
-    solver_iterations: PyBullet constraint-solver iterations per step [-], 5..200.
+    solver_iterations: PyBullet constraint-solver iterations per step [-], 5..200; None (the
+        default): SOLVER_ITERATIONS, or HEIGHTFIELD_SOLVER_ITERATIONS on a heightfield.
     settle_time: time the rover stands, wheels held, after a reset before time 0 [s], 0..5.
     slip_time_constant: low-pass time constant of the slip model's inputs (drive force, normal
         force) [s], 0.005..2.
@@ -88,7 +99,7 @@ class SimConfig:
     wheel_set: str | None = None
     sensors: SensorConfig = SensorConfig()
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    solver_iterations: int = 50
+    solver_iterations: int | None = None
     settle_time: float = 0.5
     slip_time_constant: float = 0.1
     soil_seed: int = 0
@@ -96,14 +107,23 @@ class SimConfig:
     def __post_init__(self) -> None:
         resolve_ground(self.soil, self.wheel_set)  # raises ValueError naming the choices
         _check_pose(self.start_pose)
-        if not (isinstance(self.solver_iterations, int) and 5 <= self.solver_iterations <= 200):
-            raise ValueError(f"solver_iterations must be an int in [5, 200], got {self.solver_iterations!r}")
+        if self.solver_iterations is not None and not (
+            isinstance(self.solver_iterations, int) and 5 <= self.solver_iterations <= 200
+        ):
+            raise ValueError(f"solver_iterations must be an int in [5, 200] or None, got {self.solver_iterations!r}")
         if not (math.isfinite(self.settle_time) and 0.0 <= self.settle_time <= 5.0):
             raise ValueError(f"settle_time must be in [0, 5] s, got {self.settle_time!r}")
         if not isinstance(self.soil_seed, int):
             raise ValueError(f"soil_seed must be an int, got {self.soil_seed!r}")
         if not (math.isfinite(self.slip_time_constant) and 0.005 <= self.slip_time_constant <= 2.0):
             raise ValueError(f"slip_time_constant must be in [0.005, 2] s, got {self.slip_time_constant!r}")
+
+    @property
+    def iterations(self) -> int:
+        """The solver iterations per step this config runs [-] (solver_iterations resolved)."""
+        if self.solver_iterations is not None:
+            return self.solver_iterations
+        return HEIGHTFIELD_SOLVER_ITERATIONS if isinstance(self.terrain, HeightfieldTerrain) else SOLVER_ITERATIONS
 
     @property
     def ground(self) -> tuple[Soil, str]:
@@ -202,7 +222,7 @@ class SimWorld:
         cid = self._client
         p.resetSimulation(physicsClientId=cid)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=DT, numSubSteps=0, numSolverIterations=self.config.solver_iterations, physicsClientId=cid
+            fixedTimeStep=DT, numSubSteps=0, numSolverIterations=self.config.iterations, physicsClientId=cid
         )
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=cid)
         terrain = self.config.terrain

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from sim.sensors import SensorConfig
 from description.terrain import HeightfieldTerrain, InclineTerrain
-from sim.world import DT, SimConfig, SimWorld
+from sim.world import DT, HEIGHTFIELD_SOLVER_ITERATIONS, SOLVER_ITERATIONS, SimConfig, SimWorld
 
 #: Slack on the steering range the physics may show at the limit stop [rad].
 LIMIT_SLACK = 0.01
@@ -187,6 +187,23 @@ def test_config_errors_name_the_problem():
         SimConfig(start_pose=(0.0, math.inf, 0.0))
     with pytest.raises(ValueError, match="slope"):
         InclineTerrain(math.radians(35.0))
+
+
+def test_the_solver_runs_the_terrains_iterations_unless_the_config_names_them(make_world):
+    heightfield = HeightfieldTerrain(seed=1, size=32)
+    cases = (
+        ({}, SOLVER_ITERATIONS),
+        ({"terrain": InclineTerrain(math.radians(10.0))}, SOLVER_ITERATIONS),
+        ({"terrain": heightfield}, HEIGHTFIELD_SOLVER_ITERATIONS),
+        ({"terrain": heightfield, "solver_iterations": 50}, 50),
+        ({"solver_iterations": 20}, 20),
+    )
+    for kwargs, expected in cases:
+        world = make_world(settle_time=0.0, **kwargs)
+        assert p.getPhysicsEngineParameters(physicsClientId=world.client)["numSolverIterations"] == expected
+    assert HEIGHTFIELD_SOLVER_ITERATIONS < SOLVER_ITERATIONS
+    with pytest.raises(ValueError, match="solver_iterations must be an int in"):
+        SimConfig(solver_iterations=4)
 
 
 _finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
