@@ -1,4 +1,6 @@
 """SimWorld: the synchronous PyBullet simulation of the Archimede (no thread).
+Longer than 500 lines because building, actuating, stepping and reading the world all act on
+one physics client and the rover's joint indices it holds.
 
 Fixed 240 Hz steps on a DIRECT client of its own, stepped only by `step()`: the same commands at
 the same step indices give bitwise identical results (fresh world or after `reset()`).
@@ -10,9 +12,6 @@ Actuators are the XM430 servos: steering in position control (stall torque 4.1 N
 goals clamped to +-4.8 rad/s). On a deformable soil the drive goals pass through the
 Janosi-Hanamoto slip model (sim/soils.py): the wheel rolls at omega * (1 - s) while its
 encoder reports omega.
-
-One module of ~520 lines: building, actuating, stepping and reading the world all act on the
-one physics client and the rover's joint indices it holds.
 """
 
 from __future__ import annotations
