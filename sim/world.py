@@ -1,4 +1,6 @@
 """SimWorld: the synchronous PyBullet simulation of the Archimede (no thread).
+Longer than 500 lines because building, actuating, stepping and reading the world all act on
+one physics client and the rover's joint indices it holds.
 
 Fixed 240 Hz steps on a DIRECT client of its own, stepped only by `step()`: the same commands at
 the same step indices give bitwise identical results (fresh world or after `reset()`).
@@ -22,7 +24,7 @@ import pybullet as p
 
 from backend.interface import WHEEL_NAMES, Pose3D, Telemetry
 from description.robot import WHEEL_WIDTH, pivot_height, urdf_path
-from description.terrain import FlatTerrain, Terrain
+from description.terrain import FlatTerrain, HeightfieldTerrain, Terrain
 from kinematics.geometry import ARCHIMEDE_SERVO_TORQUE, RoverGeometry
 from kinematics.rotations import quat_from_matrix, to_xyzw
 from sim.sensors import Encoders, SensorConfig
@@ -57,6 +59,13 @@ BOGIE_GEAR_ERP = 0.2
 #: Ratio of the bogie gear: in PyBullet's JOINT_GEAR, +1 makes the two joints turn in opposite
 #: directions (measured; -1 makes them turn together, i.e. no differential).
 BOGIE_GEAR_RATIO = 1.0
+#: Solver iterations per step when SimConfig.solver_iterations is None. On planes the solver
+#: converges in ~15 (level) to 35-62 (inclines) iterations. On the rough heightfield it stagnates
+#: (residual ~5e-3 from iteration 10 to 50; ~300 reach PyBullet's threshold): iterations 31-50
+#: moved a 2.1 m drive's end by 0.8-1.0 mm, its 50-iteration end being 1.8-11 mm from the
+#: converged one (3 seeds), for a third of the step's cost.
+SOLVER_ITERATIONS = 50
+HEIGHTFIELD_SOLVER_ITERATIONS = 30
 #: Steering servo position-loop gains (PyBullet POSITION_CONTROL, dimensionless).
 STEER_POSITION_GAIN = 0.3
 STEER_VELOCITY_GAIN = 1.0
@@ -76,7 +85,8 @@ class SimConfig:
         (EAC-1A, high grousers). wheel_set: "low_grousers" | "high_grousers" | None (the
         setup's, else low grousers).
     sensors: the encoder model. start_pose: (x [m], y [m], yaw [rad]) in the world frame.
-    solver_iterations: PyBullet constraint-solver iterations per step [-], 5..200.
+    solver_iterations: PyBullet constraint-solver iterations per step [-], 5..200; None (the
+        default): SOLVER_ITERATIONS, or HEIGHTFIELD_SOLVER_ITERATIONS on a heightfield.
     settle_time: time the rover stands, wheels held, after a reset before time 0 [s], 0..5.
     slip_time_constant: low-pass time constant of the slip model's inputs (drive force, normal
         force) [s], 0.005..2.
@@ -88,7 +98,7 @@ class SimConfig:
     wheel_set: str | None = None
     sensors: SensorConfig = SensorConfig()
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    solver_iterations: int = 50
+    solver_iterations: int | None = None
     settle_time: float = 0.5
     slip_time_constant: float = 0.1
     soil_seed: int = 0
@@ -96,14 +106,23 @@ class SimConfig:
     def __post_init__(self) -> None:
         resolve_ground(self.soil, self.wheel_set)  # raises ValueError naming the choices
         _check_pose(self.start_pose)
-        if not (isinstance(self.solver_iterations, int) and 5 <= self.solver_iterations <= 200):
-            raise ValueError(f"solver_iterations must be an int in [5, 200], got {self.solver_iterations!r}")
+        if self.solver_iterations is not None and not (
+            isinstance(self.solver_iterations, int) and 5 <= self.solver_iterations <= 200
+        ):
+            raise ValueError(f"solver_iterations must be an int in [5, 200] or None, got {self.solver_iterations!r}")
         if not (math.isfinite(self.settle_time) and 0.0 <= self.settle_time <= 5.0):
             raise ValueError(f"settle_time must be in [0, 5] s, got {self.settle_time!r}")
         if not isinstance(self.soil_seed, int):
             raise ValueError(f"soil_seed must be an int, got {self.soil_seed!r}")
         if not (math.isfinite(self.slip_time_constant) and 0.005 <= self.slip_time_constant <= 2.0):
             raise ValueError(f"slip_time_constant must be in [0.005, 2] s, got {self.slip_time_constant!r}")
+
+    @property
+    def iterations(self) -> int:
+        """The solver iterations per step this config runs [-] (solver_iterations resolved)."""
+        if self.solver_iterations is not None:
+            return self.solver_iterations
+        return HEIGHTFIELD_SOLVER_ITERATIONS if isinstance(self.terrain, HeightfieldTerrain) else SOLVER_ITERATIONS
 
     @property
     def ground(self) -> tuple[Soil, str]:
@@ -202,7 +221,7 @@ class SimWorld:
         cid = self._client
         p.resetSimulation(physicsClientId=cid)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=DT, numSubSteps=0, numSolverIterations=self.config.solver_iterations, physicsClientId=cid
+            fixedTimeStep=DT, numSubSteps=0, numSolverIterations=self.config.iterations, physicsClientId=cid
         )
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=cid)
         terrain = self.config.terrain
@@ -244,10 +263,10 @@ class SimWorld:
         self._steer_goal = np.zeros(4)
         self._speed_goal = np.zeros(4)
         self._slip = np.zeros(4)
-        self._normal_force = np.zeros(4)
+        self._normal_force = [0.0, 0.0, 0.0, 0.0]  # filtered, per wheel [N]
         self._drive_force = 0.0
         self._traction_ratio = 0.0
-        self._contact_xy = np.zeros((4, 2))
+        self._contact_xy = [(0.0, 0.0)] * 4  # where each wheel last touched the ground [m]
         self._torque = np.zeros(4)
         self._wheel_motor_dirty = True
         self._slip_countdown = 0
@@ -333,35 +352,39 @@ class SimWorld:
             self._step_once()
 
     def _update_slip(self) -> None:
+        # Python floats: numpy's per-call cost on 4-element arrays was most of this method's time.
         model = self._slip_model
-        normal = np.zeros(4)
+        normal = [0.0, 0.0, 0.0, 0.0]
         where = self._contact_xy
+        slots = self._wheel_link_slot
         for contact in p.getContactPoints(bodyA=self.rover_id, physicsClientId=self._client):
-            slot = self._wheel_link_slot.get(contact[3])
+            slot = slots.get(contact[3])
             if slot is not None:
                 normal[slot] += contact[9]
                 where[slot] = contact[6][:2]
-        goal = self._speed_goal
+        goal = self._speed_goal.tolist()
         # With four velocity-controlled wheels on rigid contacts the torque split between them is
         # statically indeterminate (the solver moves it between the axles from step to step), but
         # the total is not: the model takes the rover's net drive force, shared in proportion to
         # each wheel's thrust limit (equal mobilisation, which identical wheels reach in steady
         # state). Inputs are low-pass filtered; the JH inverse of raw spikes would saturate.
-        net_force = float(np.dot(self._torque, np.sign(goal))) / self.geometry.wheel_radius
-        self._normal_force += self._alpha * (normal - self._normal_force)
-        self._drive_force += self._alpha * (net_force - self._drive_force)
-        rolling = (np.abs(goal) > STOPPED_WHEEL_SPEED) & (self._normal_force > MIN_NORMAL_FORCE)
-        if np.any(rolling):
-            self._traction_ratio = model.traction_ratio(
-                self._drive_force, self._normal_force[rolling], self._contact_xy[rolling]
-            )
-            self._slip = np.where(rolling, model.slip(self._traction_ratio), 0.0)
-        else:
-            self._traction_ratio = 0.0
-            self._slip = np.zeros(4)
+        net_torque = sum(t if g > 0.0 else -t for t, g in zip(self._torque.tolist(), goal) if g != 0.0)
+        alpha, filtered = self._alpha, self._normal_force
+        for i, n in enumerate(normal):
+            filtered[i] += alpha * (n - filtered[i])
+        self._drive_force += alpha * (net_torque / self.geometry.wheel_radius - self._drive_force)
+        rolling = [i for i in range(4) if abs(goal[i]) > STOPPED_WHEEL_SPEED and filtered[i] > MIN_NORMAL_FORCE]
+        self._traction_ratio = (
+            model.traction_ratio(self._drive_force, [filtered[i] for i in rolling], [where[i] for i in rolling])
+            if rolling else 0.0
+        )
+        slip = model.slip(self._traction_ratio) if rolling else 0.0
+        slips = [slip if i in rolling else 0.0 for i in range(4)]
+        self._slip = np.array(slips)
         p.setJointMotorControlArray(
-            self.rover_id, self._wheel_joints, p.VELOCITY_CONTROL, targetVelocities=(goal * (1.0 - self._slip)).tolist(),
-            forces=self._torque_cap, physicsClientId=self._client,
+            self.rover_id, self._wheel_joints, p.VELOCITY_CONTROL,
+            targetVelocities=[g * (1.0 - s) for g, s in zip(goal, slips)], forces=self._torque_cap,
+            physicsClientId=self._client,
         )
 
     def _step_once(self) -> None:
@@ -457,7 +480,7 @@ class SimWorld:
             "wheel_rate": self._wheel_qd.copy(),
             "torque": self._torque.copy(),
             "slip": self._slip.copy(),
-            "normal_force": self._normal_force.copy(),
+            "normal_force": np.array(self._normal_force),
             "traction_ratio": np.array(self._traction_ratio),
             "bogie": np.array([bogie[0][0], bogie[1][0]]),
         }
