@@ -35,7 +35,7 @@ def make_sim(settings: Settings) -> Backend:
 
     return sim.make_backend(
         settings.sim.terrain,
-        soil=settings.sim.soil,
+        soil=settings.sim.ground(),
         wheel_set=settings.rover.wheel_set,
         slope_deg=settings.sim.slope_deg,
         heading_deg=settings.sim.slope_heading_deg,

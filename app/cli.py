@@ -1,4 +1,4 @@
-"""The `archimede` command line: serve, scenario, bench, campaign, report.
+"""The `archimede` command line: serve, scenario, bench, campaign, report, soil, calibrate.
 
     archimede serve [--backend sim|rover] [--host 127.0.0.1] [--port 8000] [--token T] [--config FILE]
                     [--allowed-host HOST[:PORT]]... [--allowed-origin SCHEME://HOST[:PORT]]...
@@ -9,6 +9,8 @@
                                    --json PATH merges results, machine and calibration into a file)
     archimede campaign ...      -> experiments.campaign.main(argv) (SPEC [--workers N] [--ray ADDRESS] ...)
     archimede report ...        -> experiments.report_cli.main(argv) (recording PATH | gap PATH ...)
+    archimede soil ...          -> experiments.soil_cli.main(argv) (show NAME | check FILE | list)
+    archimede calibrate ...     -> experiments.calibration_cli.main(argv) (RECORDING... --start SOIL --fit ...)
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ from app.settings import fields as settings_fields
 
 BENCHES = ("kinematics", "sim", "latency", "page", "all")
 #: Commands that hand the rest of the line to another package's main(argv).
-DELEGATED = {"scenario": "experiments.scenario_cli", "campaign": "experiments.campaign", "report": "experiments.report_cli"}
+DELEGATED = {"scenario": "experiments.scenario_cli", "campaign": "experiments.campaign", "report": "experiments.report_cli",
+             "soil": "experiments.soil_cli", "calibrate": "experiments.calibration_cli"}
 #: Exit status for a refused configuration or an unknown command.
 USAGE_ERROR = 2
 #: The bounds pydantic keeps as field metadata, and how the help writes them.
@@ -161,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("name", choices=BENCHES)
     subparsers.add_parser("campaign", help="sweep simulated scenarios over a parameter grid (see: archimede campaign --help)")
     subparsers.add_parser("report", help="reports of a recording (see: archimede report --help)")
+    subparsers.add_parser("soil", help="the simulated soils as soil files (see: archimede soil --help)")
+    subparsers.add_parser("calibrate", help="fit a soil to recorded drives (see: archimede calibrate --help)")
     args = parser.parse_args(argv)
     return serve(args)
 

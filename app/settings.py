@@ -35,6 +35,7 @@ from app.guard import normalize_host, normalize_origin
 from description.robot import WHEEL_SETS
 from description.terrain import TERRAIN_KINDS
 from kinematics import DRIVE_MODES, POLICIES, ControllerConfig, check_mode, check_policy
+from sim.soil_file import load_soil_file
 from sim.soils import GROUNDS, SETUPS
 
 #: Hard bounds on any twist the API accepts; the configured speed limits sit below these.
@@ -232,6 +233,13 @@ class RoverSettings(_Group):
     )
 
 
+def _readable_soil_file(path: Path | None) -> Path | None:
+    """The soil file, read once here so that a bad one refuses the start naming its field."""
+    if path is not None:
+        load_soil_file(path)
+    return path
+
+
 class SimSettings(_Group):
     """The simulated world (backend sim, or the shadow simulation)."""
 
@@ -250,6 +258,14 @@ class SimSettings(_Group):
     seed: Annotated[int, Flag("--seed")] = Field(
         0, ge=0, description="Seed of the rough heightfield and the soil variation"
     )
+    soil_file: Annotated[Path | None, AfterValidator(_readable_soil_file), Flag("--soil-file", "FILE")] = Field(
+        None,
+        description="Simulated ground from a soil file (TOML, see `archimede soil show tephra`) instead of --soil",
+    )
+
+    def ground(self):
+        """What the simulation is given as its soil: the soil file's Soil, else the soil's name."""
+        return self.soil if self.soil_file is None else load_soil_file(self.soil_file)
 
 
 class LinkSettings(_Group):

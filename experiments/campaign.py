@@ -18,14 +18,17 @@ SPEC is a TOML file:
     soil = ["A", "B"]
 
 Parameters (fixed or swept): scenario, slope_deg [deg], heading_deg [deg], wheel_speed
-[rad/s], soil ("hard", "A", "B", "tephra", "eac1a"), duration [s], length_scale [-],
+[rad/s], soil ("hard", "A", "B", "tephra", "eac1a") or soil_file (a soil file, sim.soil_file;
+a relative path is from the working directory; `--soil-file FILE` sets it for every run; the
+soil's values travel with each run, so Ray nodes need no copy of the file), duration [s], length_scale [-],
 solver_iterations [-], steer_noise [rad], wheel_noise [rad], and mode (drive mode) and
 wheel_set, which need an experiments.scenarios.run_scenario that takes them.
 
 Each run is experiments.scenarios.run_scenario; its figures of merit come from experiments.runs
 (compute_metrics, built on experiments.metrics). Runs go to local worker processes
 (concurrent.futures.ProcessPoolExecutor, spawn) by default, or to a Ray cluster with --ray
-ADDRESS (needs the `ray` package and the project installed on the cluster's nodes). Output in
+ADDRESS (needs the `ray` package and the project installed on the cluster's nodes), through
+experiments.executor.Executor (which experiments.calibration uses for its fits too). Output in
 --out: results.csv and results.json (one row per run: parameters, metrics, wall time, worker,
 error) and plots (slip.png: slip median and IQR against slope; end_error.png).
 Exit codes: 0 all runs ok, 1 some runs failed, 2 bad spec or arguments, 3 Ray unavailable.
@@ -43,18 +46,19 @@ import os
 import sys
 import time
 import tomllib
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from description.robot import WHEEL_SETS
+from experiments.executor import Executor, RayUnavailable
 from experiments.output import figure, save, write_csv, write_json, write_rows
 from experiments.runs import RunSeries, compute_metrics, series_columns
 from experiments.scenarios import SCENARIO_NAMES, run_scenario
 from kinematics import check_mode
 from sim.sensors import SensorConfig
+from sim.soil_file import load_soil_file, soil_from_mapping, soil_values
 from sim.soils import GROUNDS, resolve_ground
 
 #: Where the example specs live (experiments/specs/*.toml, shipped with the package).
@@ -69,6 +73,7 @@ PARAMETERS: dict[str, tuple[tuple[type, ...], str]] = {
     "heading_deg": ((int, float), "uphill direction [deg]"),
     "wheel_speed": ((int, float), "drive-wheel speed [rad/s]"),
     "soil": ((str,), ", ".join(GROUNDS)),
+    "soil_file": ((str,), "soil file (TOML), instead of soil"),
     "mode": ((str,), "drive mode (kinematics.DRIVE_MODES)"),
     "wheel_set": ((str,), " or ".join(WHEEL_SETS)),
     "duration": ((int, float), "uphill driving time [s]"),
@@ -148,6 +153,13 @@ def _check_semantics(spec: CampaignSpec) -> None:
             resolve_ground(soil, None)
         except ValueError as error:
             raise SpecError(f"soil {soil!r}: {error}") from None
+    if "soil" in values and "soil_file" in values:
+        raise SpecError("the spec sets both soil and soil_file; a run has one ground: keep one of them")
+    for path in values.get("soil_file", []):
+        try:
+            load_soil_file(path)
+        except ValueError as error:
+            raise SpecError(str(error)) from None
     for mode in values.get("mode", []):
         try:
             check_mode(mode)
@@ -207,6 +219,16 @@ def parse_spec(text: str, source: str | None = None) -> CampaignSpec:
     return spec
 
 
+def with_soil_file(spec: CampaignSpec, soil_file: str) -> CampaignSpec:
+    """The spec with every run on the soil of `soil_file` (SpecError if the spec names a soil)."""
+    if "soil" in spec.fixed or "soil" in spec.axes or "soil_file" in spec.axes:
+        raise SpecError(f"--soil-file sets the soil of every run, but the spec {spec.name} names its soil(s) "
+                        "itself; remove soil from the spec or leave out --soil-file")
+    changed = dataclasses.replace(spec, fixed={**spec.fixed, "soil_file": _check_value("soil_file", soil_file, "--soil-file")})
+    _check_semantics(changed)
+    return changed
+
+
 def load_spec(path: Path | str) -> CampaignSpec:
     """Read a spec file; a bare name ("slope_sweep") is looked up in experiments/specs/."""
     path = Path(path)
@@ -228,6 +250,8 @@ def run_point(point: dict[str, Any]) -> dict[str, Any]:
     row.update(resteers=None, timed_out=None, error="", worker_pid=os.getpid(), wall_time_s=math.nan)
     try:
         kwargs = {name: point[name] for name in _DIRECT if name in point}
+        if "_soil" in point:
+            kwargs["soil"] = soil_from_mapping(point["_soil"], point.get("soil_file", "<soil>"))
         if "solver_iterations" in kwargs:
             kwargs["solver_iterations"] = int(kwargs["solver_iterations"])
         if "steer_noise" in point or "wheel_noise" in point:
@@ -269,62 +293,10 @@ class CampaignResult:
         return [row for row in self.rows if row.get("error")]
 
 
-class RayUnavailable(RuntimeError):
-    """--ray was asked for, but the ray package is missing or the cluster cannot be reached."""
-
-
 def _progress(total: int, quiet: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, unit="run", disable=quiet, file=sys.stderr, dynamic_ncols=True)
-
-
-def _run_local(points: list[dict], workers: int, on_done: Callable[[dict], None]) -> list[dict]:
-    if workers == 1:
-        rows = []
-        for point in points:
-            rows.append(run_point(point))
-            on_done(rows[-1])
-        return rows
-    import concurrent.futures
-    import multiprocessing
-
-    # spawn, not fork: the parent has threads (tqdm's monitor, the app's), and forking a
-    # threaded process can deadlock the child.
-    context = multiprocessing.get_context("spawn")
-    rows = []
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(run_point, point) for point in points]
-        for future in concurrent.futures.as_completed(futures):
-            rows.append(future.result())
-            on_done(rows[-1])
-    return rows
-
-
-def _run_ray(points: list[dict], address: str, on_done: Callable[[dict], None]) -> tuple[list[dict], int]:
-    try:
-        import ray
-    except ImportError:
-        raise RayUnavailable(
-            "--ray needs the 'ray' package, which is not installed in this environment; install it "
-            "(pip install 'ray[default]') or leave out --ray to use local worker processes"
-        ) from None
-    try:
-        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-    except Exception as error:
-        raise RayUnavailable(f"cannot connect to the Ray cluster at {address!r}: {error}") from None
-    try:
-        remote = ray.remote(num_cpus=1)(run_point)
-        pending = [remote.remote(point) for point in points]
-        rows = []
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            rows.append(ray.get(done[0]))
-            on_done(rows[-1])
-        workers = int(ray.cluster_resources().get("CPU", 0))
-    finally:
-        ray.shutdown()
-    return rows, workers
 
 
 def run_campaign(
@@ -339,6 +311,15 @@ def run_campaign(
     in this process); ray_address: run on that Ray cluster instead. RayUnavailable when Ray
     is asked for and cannot be used."""
     points = spec.points()
+    soils: dict[str, dict] = {}
+    for point in points:
+        if "soil_file" in point:
+            if point["soil_file"] not in soils:
+                try:
+                    soils[point["soil_file"]] = soil_values(load_soil_file(point["soil_file"]))
+                except ValueError as error:
+                    raise SpecError(str(error)) from None
+            point["_soil"] = soils[point["soil_file"]]
     if series_dir is not None:
         series_dir.mkdir(parents=True, exist_ok=True)
         for point in points:
@@ -355,16 +336,13 @@ def run_campaign(
         bar.update(1)
 
     try:
-        if ray_address is not None:
-            rows, used = _run_ray(points, ray_address, on_done)
-            executor = "ray"
-        else:
-            rows = _run_local(points, workers, on_done)
-            used, executor = workers, "local"
+        with Executor(workers, ray_address) as executor:
+            rows = executor.map(run_point, points, on_done)
+            used, kind = executor.workers, executor.kind
     finally:
         bar.close()
     rows.sort(key=lambda row: row["run"])
-    return CampaignResult(spec=spec, rows=rows, wall_time_s=time.perf_counter() - started, executor=executor,
+    return CampaignResult(spec=spec, rows=rows, wall_time_s=time.perf_counter() - started, executor=kind,
                           workers=used)
 
 
@@ -441,6 +419,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=int, default=None, help="local worker processes (default: CPU count)")
     parser.add_argument("--ray", metavar="ADDRESS", default=None,
                         help="run on the Ray cluster at ADDRESS (e.g. 127.0.0.1:6379, or auto) instead of local workers")
+    parser.add_argument("--soil-file", default=None, metavar="FILE",
+                        help="run every point on the soil of this soil file (TOML; see `archimede soil show tephra`)")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default reports/campaigns/NAME)")
     parser.add_argument("--series", action="store_true", help="also write each run's time series (CSV, local runs)")
     parser.add_argument("--dry-run", action="store_true", help="print the runs (JSON lines) and exit")
@@ -459,6 +439,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.workers is not None and args.workers < 1:
             raise SpecError(f"--workers must be >= 1, got {args.workers}")
         spec = load_spec(args.spec)
+        if args.soil_file is not None:
+            spec = with_soil_file(spec, args.soil_file)
     except (SpecError, OSError) as error:
         print(f"archimede campaign: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

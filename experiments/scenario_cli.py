@@ -1,13 +1,16 @@
 """`archimede scenario ...`: run the paper's experiments in simulation and write reports.
 
-    archimede scenario NAME [--soil S ...] [--wheel-speed W ...] [--slope DEG] [--mode M]
-                            [--wheel-set low_grousers|high_grousers] [--out DIR]
+    archimede scenario NAME [--soil S ...] [--soil-file FILE ...] [--wheel-speed W ...] [--slope DEG]
+                            [--mode M] [--wheel-set low_grousers|high_grousers] [--out DIR] [--record DIR]
     archimede scenario all
 
 NAME: crab_line, quarter_circle, s_path, square (flat paths), uphill (one incline run, needs
 --slope), slip (the uphill sweep over 5/10/15/20 deg, two wheel speeds, setups A and B), all
 (the four flat paths and the slip sweep), list (the names). Writes CSV, JSON and PNG files to
 --out (default ./reports) and a summary.json of everything run; prints one line per run.
+--soil-file FILE runs on the soil of a soil file (sim.soil_file; `archimede soil show NAME`
+prints a built-in one), beside or instead of --soil. --record DIR also writes each run as an
+MCAP recording in the app's format (experiments.scenario_recording), named as its report files.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 
 from experiments import scenario_report
 from experiments.output import write_json
+from experiments.scenario_recording import write_scenario_recording
 from experiments.scenarios import (
     FLAT_PATHS,
     SLIP_SLOPES_DEG,
@@ -29,6 +33,7 @@ from experiments.scenarios import (
 )
 from description.robot import WHEEL_SETS
 from sim.sensors import SensorConfig
+from sim.soil_file import load_soil_file
 
 NAMES = FLAT_PATHS + ("uphill", "slip", "all", "list")
 
@@ -42,6 +47,10 @@ def _parser() -> argparse.ArgumentParser:
         "--soil", action="append", default=None,
         help="hard, A (tephra, low grousers), B (EAC-1A, high grousers), tephra, eac1a; repeat for several "
         "(flat paths default hard; slip defaults to A and B)",
+    )
+    parser.add_argument(
+        "--soil-file", type=Path, action="append", default=None, metavar="FILE",
+        help="a soil file (TOML, see `archimede soil show tephra`), repeatable; runs beside the --soil names",
     )
     parser.add_argument(
         "--wheel-speed", type=float, action="append", default=None,
@@ -62,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--noise", action="store_true", help="add encoder noise (steer 2 mrad, wheel 2 mrad)")
     parser.add_argument("--out", type=Path, default=Path("reports"), help="output directory (default ./reports)")
+    parser.add_argument("--record", type=Path, default=None, metavar="DIR",
+                        help="also write each run as an MCAP recording (the app's format) into DIR")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -82,9 +93,16 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     summary: dict = {"runs": [], "slip": None}
     try:
+        soil_files = [load_soil_file(path) for path in args.soil_file or []]
+        record = args.record is not None
+
+        def recorded(result, stem: str) -> None:
+            if record:
+                write_scenario_recording(result, args.record, _safe(stem))
+
         if args.name in FLAT_PATHS + ("uphill", "all"):
             names = FLAT_PATHS if args.name == "all" else (args.name,)
-            soils = args.soil or ["hard"]
+            soils = (args.soil or ([] if soil_files else ["hard"])) + soil_files
             speeds = args.wheel_speed or [None]
             slopes = args.slope or [None]
             if args.name == "uphill" and args.slope is None:
@@ -96,32 +114,37 @@ def main(argv: list[str] | None = None) -> int:
             ]
             bar = _progress(len(jobs), args.quiet, "run")
             for name, soil, speed, slope in jobs:
-                bar.set_description(f"{name} {soil}")
+                soil_name = soil if isinstance(soil, str) else soil.name
+                bar.set_description(f"{name} {soil_name}")
                 result = run_scenario(
                     name, soil=soil, wheel_speed=speed, slope_deg=slope, heading_deg=args.heading, sensors=sensors,
                     length_scale=args.length_scale, duration=args.duration, mode=args.mode, wheel_set=args.wheel_set,
+                    keep_ticks=record,
                 )
-                stem = f"{name}_{soil}" + (f"_{slope:g}deg" if slope is not None else "") + (
+                stem = f"{name}_{soil_name}" + (f"_{slope:g}deg" if slope is not None else "") + (
                     f"_{speed:g}rads" if speed is not None else ""
                 ) + (f"_{args.mode}" if args.mode else "") + (f"_{args.wheel_set}" if args.wheel_set else "")
                 files = scenario_report.write_scenario(args.out, result, stem=stem)
+                recorded(result, stem)
                 summary["runs"].append({**result.summary(), "files": [f.name for f in files]})
                 bar.update(1)
                 _print_run(result)
             bar.close()
         if args.name in ("slip", "all"):
-            setups = (args.soil if args.name == "slip" else None) or ["A", "B"]
+            setups = ((args.soil or []) + soil_files if args.name == "slip" else []) or ["A", "B"]
             speeds = args.wheel_speed or list(SLIP_WHEEL_SPEEDS)
             slopes = args.slope or list(SLIP_SLOPES_DEG)
             bar = _progress(len(setups) * len(speeds) * len(slopes), args.quiet, "run")
 
             def tick(result) -> None:
-                bar.set_description(f"slip {result.config['soil']} {result.config['terrain']['slope_deg']:.0f} deg")
+                slope = result.config["terrain"]["slope_deg"]
+                bar.set_description(f"slip {result.config['soil']} {slope:.0f} deg")
                 bar.update(1)
+                recorded(result, f"slip_{result.config['soil']}_{slope:g}deg_{result.config['wheel_speed']:g}rads")
 
             sweep = run_slip_sweep(
                 setups, slopes, speeds, duration=args.duration, sensors=sensors, mode=args.mode,
-                wheel_set=args.wheel_set, on_run=tick,
+                wheel_set=args.wheel_set, on_run=tick, keep_ticks=record,
             )
             bar.close()
             files = scenario_report.write_sweep(args.out, sweep)
@@ -134,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     write_json(args.out / "summary.json", summary)
     print(f"wrote {args.out}/ in {summary['wall_time_s']:.1f} s")
     return 0
+
+
+def _safe(stem: str) -> str:
+    """A stem as a recording name takes it: characters other than letters, digits, '.', '_' and
+    '-' become '_'."""
+    return "".join(c if c.isalnum() or c in "._-" else "_" for c in stem)
 
 
 def _print_run(result) -> None:

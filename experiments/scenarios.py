@@ -39,7 +39,7 @@ from kinematics import DRIVE_MODES, Odometry, RoverGeometry, integrate_se2, solv
 from kinematics import check_mode as check_drive_mode
 from kinematics.phases import ControllerConfig, PhaseController
 from sim.sensors import SensorConfig
-from sim.soils import resolve_ground
+from sim.soils import Soil, resolve_ground
 from sim.world import DT, SimConfig, SimWorld
 
 #: Physics steps per control tick (240 Hz / 2 = 120 Hz control).
@@ -82,16 +82,40 @@ class Segment:
     duration: float | None = None
 
 
+@dataclasses.dataclass(frozen=True)
+class Tick:
+    """One control tick as the rover's control loop saw it, before the command went out: time
+    [s], the encoders (steer [rad], wheel_angle [rad], wheel_rate [rad/s], each (4,)), the goals
+    sent (steer_goal [rad], speed_goal [rad/s]), the twist they realise and the target twist
+    [vx m/s, vy m/s, wz rad/s], phase and drive mode, and the truth (x, y, z, roll, pitch, yaw)
+    in the world frame [m, rad]. What a scenario's recording is made of (scenario_recording)."""
+
+    time: float
+    steer: np.ndarray
+    wheel_angle: np.ndarray
+    wheel_rate: np.ndarray
+    steer_goal: np.ndarray
+    speed_goal: np.ndarray
+    twist: np.ndarray
+    target: np.ndarray
+    phase: str
+    mode: str
+    truth_pose: tuple[float, float, float, float, float, float]
+
+
 @dataclasses.dataclass
 class ScenarioResult:
     """One run: `metrics` (JSON-ready numbers), `series` (equal-length arrays per control tick),
-    `nominal` (M, 2) nominal path [m] in the plane frame, `config` (what was run)."""
+    `nominal` (M, 2) nominal path [m] in the plane frame, `config` (what was run), `ticks` (the
+    run tick by tick, with keep_ticks=True; else None), `soil` (the Soil that was simulated)."""
 
     name: str
     config: dict
     metrics: dict
     series: dict[str, np.ndarray]
     nominal: np.ndarray
+    ticks: list[Tick] | None = None
+    soil: Soil | None = None
 
     def summary(self) -> dict:
         return {"name": self.name, "config": self.config, "metrics": self.metrics}
@@ -218,7 +242,7 @@ class _PlaneFrame:
 def run_scenario(
     name: str,
     *,
-    soil: str = "hard",
+    soil: str | Soil = "hard",
     wheel_speed: float | None = None,
     slope_deg: float | None = None,
     heading_deg: float = 0.0,
@@ -230,12 +254,14 @@ def run_scenario(
     mode: str | None = None,
     wheel_set: str | None = None,
     progress: Callable[[float], None] | None = None,
+    keep_ticks: bool = False,
 ) -> ScenarioResult:
     """Run one scenario and return its metrics and time series.
 
     name: "crab_line", "quarter_circle", "s_path", "square" (flat ground) or "uphill" (incline
     at slope_deg [deg], 0..30, rising towards heading_deg [deg]; driven uphill for `duration`
-    [s]). soil: "hard", "A", "B", "tephra", "eac1a" (sim.soils). wheel_speed: nominal drive-wheel
+    [s]). soil: "hard", "A", "B", "tephra", "eac1a" (sim.soils), or a sim.soils.Soil (a
+    soil file's, sim.soil_file). wheel_speed: nominal drive-wheel
     speed [rad/s], 0 < w <= 4.8; the body speed is w * r (default 2.5 rad/s on the flat paths,
     1.5 rad/s uphill). length_scale: shortens the flat paths (0 < k <= 1) for quick tests.
     mode: the drive mode of every leg (kinematics.DRIVE_MODES name), one of path_modes(name),
@@ -243,7 +269,8 @@ def run_scenario(
     (crab_line, square: parallel; quarter_circle, s_path, uphill: symmetric_ackermann).
     wheel_set: "low_grousers" | "high_grousers" | None (the setup's; low grousers otherwise);
     setups "A" and "B" fix their wheels, so another wheel set with them is a ValueError.
-    progress: called with the fraction done (0..1) now and then.
+    progress: called with the fraction done (0..1) now and then. keep_ticks: keep every
+    control tick in result.ticks (what experiments.scenario_recording writes as a recording).
     """
     if name not in SCENARIO_NAMES:
         raise ValueError(f"unknown scenario {name!r}; expected one of {list(SCENARIO_NAMES)}")
@@ -277,7 +304,7 @@ def run_scenario(
         if not (math.isfinite(omega) and 0.0 < omega <= cap):
             raise ValueError(f"wheel_speed must be in (0, {cap}] rad/s, got {wheel_speed!r}")
         speed = omega * world.geometry.wheel_radius
-        run = _Run(world, PhaseController(world.geometry, segments[0].mode, controller), terrain)
+        run = _Run(world, PhaseController(world.geometry, segments[0].mode, controller), terrain, keep_ticks)
         run.drive(segments, speed, progress)
         series = run.series()
     nominal = nominal_path(segments, speed, start=(0.0, 0.0, 0.0))
@@ -291,7 +318,7 @@ def run_scenario(
     soil_obj, wheels = config.ground
     info = {
         "scenario": name,
-        "soil": soil,
+        "soil": soil if isinstance(soil, str) else soil.name,
         "soil_name": soil_obj.name,
         "wheel_set": wheels,
         "terrain": terrain.describe(),
@@ -304,7 +331,8 @@ def run_scenario(
     }
     if progress is not None:
         progress(1.0)
-    return ScenarioResult(name=name, config=info, metrics=metrics, series=series, nominal=nominal)
+    return ScenarioResult(name=name, config=info, metrics=metrics, series=series, nominal=nominal,
+                          ticks=run.ticks, soil=soil_obj)
 
 
 def _check_scale(length_scale: float) -> float:
@@ -326,8 +354,9 @@ def _segment_length(segment: Segment, speed: float) -> float:
 class _Run:
     """Drives one world tick by tick and records the series."""
 
-    def __init__(self, world: SimWorld, controller: PhaseController, terrain: Terrain) -> None:
+    def __init__(self, world: SimWorld, controller: PhaseController, terrain: Terrain, keep_ticks: bool = False) -> None:
         self.world = world
+        self.ticks: list[Tick] | None = [] if keep_ticks else None
         self.controller = controller
         self.dt = TICK_STEPS * DT
         truth = world.truth()
@@ -345,6 +374,13 @@ class _Run:
         world = self.world
         reading = self._last
         out = self.controller.update(target, reading.steer, reading.wheel_rate, world.time, self.dt)
+        if self.ticks is not None:
+            self.ticks.append(Tick(
+                time=world.time, steer=reading.steer, wheel_angle=reading.wheel_angle, wheel_rate=reading.wheel_rate,
+                steer_goal=np.array(out.steer, dtype=float), speed_goal=np.array(out.wheel_speed, dtype=float),
+                twist=np.array(out.twist, dtype=float), target=np.array(target, dtype=float), phase=out.phase,
+                mode=self.controller.mode, truth_pose=world.truth().pose.as_tuple(),
+            ))
         world.command(out.steer, out.wheel_speed)
         world.step(TICK_STEPS)
         reading = world.sensors()
@@ -469,10 +505,11 @@ def run_slip_sweep(
     mode: str | None = None,
     wheel_set: str | None = None,
     on_run: Callable[[ScenarioResult], None] | None = None,
+    keep_ticks: bool = False,
 ) -> SlipSweepResult:
-    """The uphill slip test for each setup ("A", "B", or any soil name), slope [deg] and wheel
-    speed [rad/s]; mode and wheel_set as in run_scenario; on_run is called after each run
-    (progress bars)."""
+    """The uphill slip test for each setup ("A", "B", any soil name, or a sim.soils.Soil), slope
+    [deg] and wheel speed [rad/s]; mode, wheel_set and keep_ticks as in run_scenario; on_run is
+    called after each run (progress bars, recordings)."""
     if not setups or not slopes_deg or not wheel_speeds:
         raise ValueError("setups, slopes_deg and wheel_speeds must each name at least one value")
     table, runs = [], []
@@ -481,12 +518,12 @@ def run_slip_sweep(
             for slope in slopes_deg:
                 result = run_scenario(
                     "uphill", soil=setup, wheel_speed=omega, slope_deg=slope, duration=duration, sensors=sensors,
-                    solver_iterations=solver_iterations, mode=mode, wheel_set=wheel_set,
+                    solver_iterations=solver_iterations, mode=mode, wheel_set=wheel_set, keep_ticks=keep_ticks,
                 )
                 m = result.metrics
                 table.append(
                     {
-                        "setup": setup,
+                        "setup": setup if isinstance(setup, str) else setup.name,
                         "soil": result.config["soil_name"],
                         "wheel_set": result.config["wheel_set"],
                         "slope_deg": float(slope),

@@ -3,7 +3,8 @@
 Conventions: REP-103 (x forward, y left, z up), wheel order FL, FR, RL, RR, SI units, radians.
 
 Pieces: sim.terrain (PyBullet bodies for description.terrain's flat, incline and heightfield),
-sim.soils (hard ground, setups A/B, Janosi-Hanamoto slip), sim.sensors (XM430 encoders),
+sim.soils (hard ground, setups A/B, Janosi-Hanamoto slip), sim.soil_file (a soil as a TOML
+file: load_soil_file, soil_toml), sim.sensors (XM430 encoders),
 sim.world.SimWorld (synchronous stepping; it loads description.robot's URDF, the file the viser
 scene shows too), sim.backend.SimBackend (its own thread). The paper's experiments on top of it
 live in experiments (experiments.scenarios).
@@ -23,7 +24,7 @@ __all__ = ["make_backend"]
 def make_backend(
     terrain: str = "flat",
     *,
-    soil: str = "hard",
+    soil="hard",
     wheel_set: str | None = None,
     slope_deg: float = 0.0,
     heading_deg: float = 0.0,
@@ -35,7 +36,8 @@ def make_backend(
     """A SimBackend from plain settings (for the app's settings and CLI flags).
 
     terrain: "flat" | "incline" (slope_deg 0..30 [deg], rising towards heading_deg [deg]) |
-    "heightfield" (seeded with `seed`). soil: "hard", "A", "B", "tephra", "eac1a". wheel_set:
+    "heightfield" (seeded with `seed`). soil: "hard", "A", "B", "tephra", "eac1a", or a
+    sim.soils.Soil (sim.soil_file.load_soil_file reads one from a soil file). wheel_set:
     "low_grousers" | "high_grousers" | None (the setup's). start_pose: (x [m], y [m], yaw [rad]).
     Call .start() on the result, .close() at the end.
     """

@@ -220,12 +220,17 @@ GROUNDS: tuple[str, ...] = (
 )
 
 
-def resolve_ground(soil: str, wheel_set: str | None = None) -> tuple[Soil, str]:
-    """Soil and wheel set for a soil or setup name.
+def resolve_ground(soil: str | Soil, wheel_set: str | None = None) -> tuple[Soil, str]:
+    """Soil and wheel set for a soil or setup name, or a Soil (from a soil file, sim.soil_file).
 
-    soil: a SOILS key ("hard", "tephra", "eac1a") or a setup ("A", "B"). wheel_set None takes
-    the setup's wheels ("hard" and the bare soils default to "low_grousers").
+    soil: a SOILS key ("hard", "tephra", "eac1a"), a setup ("A", "B") or a Soil. wheel_set None
+    takes the setup's wheels ("hard", the bare soils and a Soil default to "low_grousers").
     """
+    if isinstance(soil, Soil):
+        chosen = wheel_set or "low_grousers"
+        if chosen not in GROUSERS:
+            raise ValueError(f"wheel_set must be one of {sorted(GROUSERS)}, got {wheel_set!r}")
+        return soil, chosen
     if soil in SETUPS:
         soil_name, setup_wheels = SETUPS[soil]
         if wheel_set is not None and wheel_set != setup_wheels:

@@ -72,8 +72,8 @@ class SimConfig:
     """What to simulate.
 
     terrain: FlatTerrain(), InclineTerrain(slope, heading) or HeightfieldTerrain(seed, ...).
-    soil: "hard", "tephra", "eac1a", or a paper setup "A" (tephra, low grousers) / "B"
-        (EAC-1A, high grousers). wheel_set: "low_grousers" | "high_grousers" | None (the
+    soil: "hard", "tephra", "eac1a", a paper setup "A" (tephra, low grousers) / "B"
+        (EAC-1A, high grousers), or a sim.soils.Soil (a soil file's). wheel_set: "low_grousers" | "high_grousers" | None (the
         setup's, else low grousers).
     sensors: the encoder model. start_pose: (x [m], y [m], yaw [rad]) in the world frame.
     solver_iterations: PyBullet constraint-solver iterations per step [-], 5..200.
@@ -84,7 +84,7 @@ class SimConfig:
     """
 
     terrain: Terrain = FlatTerrain()
-    soil: str = "hard"
+    soil: str | Soil = "hard"
     wheel_set: str | None = None
     sensors: SensorConfig = SensorConfig()
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
