@@ -52,6 +52,7 @@ def reality_gap(
     wheel_set: str | None = None,
     solver_iterations: int = 50,
     sensors=None,
+    soil_seed: int = 0,
 ) -> RealityGap:
     """Replay a recorded session's commands into the simulation and compare the two runs.
 
@@ -60,8 +61,9 @@ def reality_gap(
     next tick's time, starting from the session's first pose (truth, else odometry); the
     simulated encoders feed the same least-squares odometry. soil, terrain (sim.terrain
     FlatTerrain / InclineTerrain / HeightfieldTerrain, default flat), wheel_set (default the
-    session's, from its metadata, else the soil's), solver_iterations, sensors: the
-    simulation to compare with.
+    session's, from its metadata, else the soil's), solver_iterations, sensors, soil_seed (the
+    seed of the soil's strength field): the simulation to compare with. soil: a name
+    (sim.soils) or a sim.soils.Soil (a soil file's).
 
     metrics: track_gap_rms / max / end [m] (real truth, or real odometry without truth, against
     the simulated truth), odometry_gap_rms / max / end [m], end_gap_pct (% of the real path
@@ -80,7 +82,7 @@ def reality_gap(
     else:
         start = (float(real.odometry_xy[0, 0]), float(real.odometry_xy[0, 1]), float(real.odometry_yaw[0]))
     config_kwargs = dict(terrain=terrain if terrain is not None else FlatTerrain(), soil=soil, wheel_set=wheel_set,
-                         start_pose=start, solver_iterations=solver_iterations)
+                         start_pose=start, solver_iterations=solver_iterations, soil_seed=soil_seed)
     if sensors is not None:
         config_kwargs["sensors"] = sensors
     config = SimConfig(**config_kwargs)
@@ -115,7 +117,7 @@ def reality_gap(
             if steps > 0:
                 world.step(steps)
             sample(k + 1)
-        sim_config = {"soil": soil, "wheel_set": world.wheel_set, "terrain": config.terrain.describe(),
+        sim_config = {"soil": soil if isinstance(soil, str) else soil.name, "wheel_set": world.wheel_set, "terrain": config.terrain.describe(),
                       "start_pose": list(start), "solver_iterations": solver_iterations}
     sim = RunSeries(
         label=f"{data.path.stem} (simulation)",

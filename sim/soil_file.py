@@ -112,11 +112,13 @@ def soil_from_mapping(data: dict[str, Any], source: str = "<soil>") -> Soil:
     for key, value in values.items():
         _check_range(source, key, value, deformable)
     sources = data.get("sources", {})
-    if not isinstance(sources, dict) or not all(isinstance(v, str) for v in sources.values()):
+    if not isinstance(sources, dict):
         raise _fail(source, "sources must be a table of field = \"where the value comes from\" strings")
-    stray = sorted(set(sources) - set(NUMBERS))
-    if stray:
-        raise _fail(source, f"sources names unknown field(s) {', '.join(stray)}; expected some of {', '.join(NUMBERS)}")
+    for key, text in sources.items():
+        if key not in NUMBERS:
+            raise _fail(source, f"sources.{key} names no soil parameter; expected some of {', '.join(NUMBERS)}")
+        if not isinstance(text, str):
+            raise _fail(source, f"sources.{key} must be a string (where the value comes from), got {text!r}")
     try:
         return Soil(name=name, label=label, deformable=deformable, sources=MappingProxyType(dict(sources)), **values)
     except ValueError as error:  # the model's own cross-checks
