@@ -62,8 +62,9 @@ FITTABLE: dict[str, tuple[float, float]] = {
 }
 #: Forward-difference step, relative to max(|value|, 5 % of the bounds' span) [-].
 DIFF_STEP = 0.02
-#: Default budget of evaluations of the residuals (least_squares' max_nfev).
-MAX_EVALUATIONS = 30
+#: Default budget of evaluations: candidate soils whose replays are run, the Jacobian's included
+#: (n + 1 per iteration for n parameters).
+MAX_EVALUATIONS = 60
 #: A recording must have driven this far [m] (truth path length) to be calibrated against.
 MIN_PATH_LENGTH = 0.05
 
@@ -332,8 +333,8 @@ def calibrate(
     """Fit the soil parameters `fit` (FITTABLE names) of `start` to the recordings.
 
     executor: where the replays run (default: this process); bounds: per parameter (low,
-    high) in the soil file's units, replacing FITTABLE's; max_evaluations: budget of residual
-    evaluations; name: the fitted soil's name (default <start>_calibrated); progress(dict):
+    high) in the soil file's units, replacing FITTABLE's; max_evaluations: budget of candidate
+    soils replayed (the Jacobian's included; the fit stops at its last full iteration); name: the fitted soil's name (default <start>_calibrated); progress(dict):
     called after each simulated run with runs, evaluations, max_evaluations.
     CalibrationError for bad input or a failed replay.
     """
@@ -361,7 +362,8 @@ def calibrate(
         before = evaluations.residuals_of(before_rows)
         result = least_squares(
             evaluations.residuals, x_start, jac=lambda x: evaluations.jacobian(x, lower, upper),
-            bounds=(lower, upper), method="trf", x_scale=upper - lower, max_nfev=max_evaluations,
+            bounds=(lower, upper), method="trf", x_scale=upper - lower,
+            max_nfev=max(1, (max_evaluations - 1) // (len(names) + 1)),
             xtol=1e-4, ftol=1e-6, gtol=1e-8,
         )
         x = result.x

@@ -73,7 +73,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="slope [deg] of the recordings whose metadata does not say it")
     parser.add_argument("--name", default=None, help="name of the fitted soil (default START_calibrated)")
     parser.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
-                        help=f"budget of residual evaluations (default {MAX_EVALUATIONS})")
+                        help=f"budget of candidate soils to replay, the Jacobian's included (default {MAX_EVALUATIONS})")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         bar = tqdm(total=None, unit="run", disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
 
         def progress(event: dict) -> None:
-            bar.set_postfix_str(f"evaluation {event['evaluations'] + 1}/{event['max_evaluations']}", refresh=False)
+            bar.set_postfix_str(f"soil {event['evaluations'] + 1} of at most {event['max_evaluations']}", refresh=False)
             bar.update(1)
 
         try:
