@@ -152,8 +152,8 @@ def _running(pid: int) -> bool:
     return True
 
 
-def _init_worker() -> None:
-    """In the worker, at its start: leave Ctrl-C to the server (a terminal sends SIGINT to the
+def init_worker() -> None:
+    """In a worker (this one's, and app.calibration_jobs'), at its start: leave Ctrl-C to the server (a terminal sends SIGINT to the
     whole process group; the server stops the worker itself), and exit when the server dies
     without stopping it (SIGKILL), rather than linger as an orphan."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -242,7 +242,7 @@ class AnalysisWorker:
         """The worker pool, started now if there is none (holding the lock)."""
         if self._pool is None:
             self._pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=WORKERS, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+                max_workers=WORKERS, mp_context=multiprocessing.get_context("spawn"), initializer=init_worker
             )
         return self._pool
 

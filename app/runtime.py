@@ -31,6 +31,7 @@ from kinematics import RoverGeometry
 from recording import SessionRecorder
 
 from .analysis_worker import AnalysisWorker
+from .calibration_jobs import CalibrationJobs
 from .control import ControlLoop
 from .gui import RoverGui
 from .port import ControlPort
@@ -124,6 +125,7 @@ class Runtime:
         self._scene_thread: threading.Thread | None = None
         self.recorder = SessionRecorder(settings.recording.recordings_dir, geometry=self.geometry)
         self.analysis = AnalysisWorker()  # no process until the first analysis
+        self.calibrations = CalibrationJobs(settings.recording.recordings_dir)  # nor until the first calibration
         self.port: PortSwitch | None = None
         self._replay_lock = threading.Lock()
         # (replay or None, switch count), swapped as one object so the scene thread never sees
@@ -164,6 +166,7 @@ class Runtime:
     def stop(self) -> None:
         """Stop in reverse order; every step runs even if an earlier one fails. Idempotent."""
         _quietly(self.analysis.close, "analysis.close")
+        _quietly(self.calibrations.close, "calibrations.close")
         self._scene_stop.set()
         if self._scene_thread is not None:
             self._scene_thread.join(timeout=1.0)
@@ -205,6 +208,24 @@ class Runtime:
         if note:
             meta["note"] = note
         return meta
+
+    @property
+    def simulated(self) -> bool:
+        """The backend is the simulation itself (not the real rover, nor one with a shadow)."""
+        return self.settings.rover.backend == "sim" and callable(getattr(self.backend, "set_soil", None))
+
+    def restart_on_soil(self, soil, source: str) -> None:
+        """Rebuild the simulation on `soil` (a sim.soils.Soil), the rover back at its start and
+        stopped: the control loop's reset, with its lease check (LeaseError); the soil takes
+        effect with that reset. RuntimeError when the backend is not the simulation."""
+        if not self.simulated:
+            raise RuntimeError(f"the backend is {self.settings.rover.backend!r}, not the simulation: its soil cannot be changed")
+        self.backend.set_soil(soil)
+        try:
+            self.control.reset(None, source=source)
+        except BaseException:
+            self.backend.set_soil(None)  # refused: the soil must not arrive with some later reset
+            raise
 
     @property
     def replay(self) -> Replay | None:

@@ -31,7 +31,7 @@ from backend.jsonable import plain
 
 from . import relay
 from .api import openapi
-from .api.routes import ROUTERS, analysis, estop, recordings, replay, teleop
+from .api.routes import ROUTERS, analysis, calibration, estop, recordings, replay, teleop
 from .foxglove_live import FoxgloveBridge, bind_socket
 from .guard import HostOriginGuard
 from .page import PageFiles, frontend_dir
@@ -236,7 +236,7 @@ def create_app(
         # rendered as JSON (a 500); plain() turns non-finite numbers into null.
         return JSONResponse(status_code=422, content={"detail": plain(jsonable_encoder(error.errors()))})
 
-    routers = (*ROUTERS, recordings.router, analysis.router, replay.router, relay.router)
+    routers = (*ROUTERS, recordings.router, analysis.router, calibration.router, replay.router, relay.router)
     for router in routers:
         app.include_router(router)
     _add_docs(app)

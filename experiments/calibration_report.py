@@ -12,16 +12,21 @@ from __future__ import annotations
 
 import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from experiments.calibration import CalibrationResult
 from experiments.output import figure, save, write_json
 from sim.soil_file import soil_toml
+
+if TYPE_CHECKING:  # the calibration loads PyBullet; the server reads this module's file names
+    from experiments.calibration import CalibrationResult
 
 SOIL_FILE = "fitted_soil.toml"
 REPORT_FILE = "calibration.json"
 PLOT_FILE = "slip_vs_slope.png"
+#: Written while a fit runs (app.calibration_run): the progress event as JSON.
+PROGRESS_FILE = "progress.json"
 
 
 def write_calibration(result: CalibrationResult, out_dir: Path) -> list[Path]:

@@ -41,6 +41,7 @@ import numpy as np
 
 from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, TerrainInfo, Telemetry, WheelCommand
 from description.terrain import terrain_info
+from sim.soils import Soil
 from sim.world import DT, SimConfig, SimWorld
 
 log = logging.getLogger(__name__)
@@ -107,6 +108,7 @@ class SimBackend(Backend):
         self._published = threading.Condition(self._lock)  # notified at every publish
         self._publications = 0
         self._pending_resets: collections.deque[tuple[float, float, float] | None] = collections.deque()
+        self._pending_soil: Soil | None = None  # the soil the next reset switches to (set_soil)
         # (command, time received on `clock` [s]) or None. One attribute, so the sim thread reads
         # it without the lock: a lock it took every step starved other threads (see _loop).
         self._held: tuple[WheelCommand, float] | None = None
@@ -248,6 +250,16 @@ class SimBackend(Backend):
             cached = self._ground_cache = (config, (terrain_info(config.terrain), soil.name, wheel_set))
         return cached[1]
 
+    def set_soil(self, soil: Soil | None) -> None:
+        """Simulate `soil` (a sim.soils.Soil, e.g. a fitted soil file's) from the next reset on,
+        with the same wheel set; None cancels a soil not yet applied. The caller then resets
+        (the control loop's reset, with its lease check), so the switch is a rebuild of a
+        stopped rover, never a change under a moving one."""
+        if soil is not None and not isinstance(soil, Soil):
+            raise ValueError(f"set_soil takes a sim.soils.Soil or None, got {type(soil).__name__}")
+        with self._lock:
+            self._pending_soil = soil
+
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         """Queue a rebuild with the rover at pose (x [m], y [m], yaw [rad]) or the start pose, stopped.
 
@@ -363,6 +375,7 @@ class SimBackend(Backend):
                 if not self._pending_resets:
                     return
                 pose = self._pending_resets.popleft()
+                soil, self._pending_soil = self._pending_soil, None
             # The backend's clock and encoder counts run on across a reset, as a real rover's do
             # when it is carried back: consumers never see time or wheel angles jump backwards.
             last = self._telemetry
@@ -370,6 +383,9 @@ class SimBackend(Backend):
                 self._stamp_offset = last.stamp + DT
                 self._angle_offset = last.wheel_angle.copy()
             try:
+                if soil is not None:
+                    world.set_soil(soil)
+                    self.config = world.config  # status() reports the new soil from here on
                 world.reset(pose)
             except Exception as error:
                 self._enter_fault(world, f"reset failed: {error}")

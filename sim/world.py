@@ -193,6 +193,18 @@ class SimWorld:
         """The PyBullet physics client id (pass it as physicsClientId)."""
         return self._client
 
+    def set_soil(self, soil: Soil) -> None:
+        """Simulate `soil` from the next reset() on, with the same wheel set (a rebuild of the
+        ground's friction and the slip model; the rover's geometry does not change)."""
+        config = dataclasses.replace(self.config, soil=soil, wheel_set=self.wheel_set)
+        self.soil, _ = config.ground
+        self._slip_model = (
+            SlipModel(self.soil, self.wheel_set, self.geometry.wheel_radius, WHEEL_WIDTH, seed=config.soil_seed)
+            if self.soil.deformable
+            else None
+        )
+        self.config = config
+
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         """Rebuild the world with the rover at pose (x [m], y [m], yaw [rad]) (default: the start pose), stopped.
 
