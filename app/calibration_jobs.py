@@ -30,15 +30,13 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 from app.analysis_worker import init_worker
-from experiments.calibration_report import PLOT_FILE, PROGRESS_FILE, REPORT_FILE, SOIL_FILE
+from experiments.calibration_report import PROGRESS_FILE, REPORT_FILE
 from sim.soils import resolve_ground
 
 #: The calibrations' directory, beside the recordings.
 CACHE_DIR = ".calibration"
 #: The module whose run_job the worker runs (imported there, by name).
 WORKER_MODULE = "app.calibration_run"
-#: The files a finished calibration serves, by name (nothing else is ever served from its directory).
-FILES = (SOIL_FILE, REPORT_FILE, PLOT_FILE)
 #: Calibrations remembered (the oldest finished one is forgotten past this; its files stay).
 KEEP = 20
 #: How long close() waits for a terminated worker [s].
@@ -99,13 +97,6 @@ class Job:
                 "message": f"fitted {', '.join(self.fit)}: rms gap {report['optimizer']['rms_before_pp']:.2f} -> "
                            f"{report['optimizer']['rms_after_pp']:.2f} percentage points"}
 
-    @property
-    def fitted_soil_path(self) -> Path | None:
-        """The fitted soil file of a finished calibration, else None."""
-        if not self.future.done() or self.future.cancelled() or self.future.exception() is not None:
-            return None
-        return self.directory / SOIL_FILE
-
 
 class CalibrationJobs:
     """The calibrations of one server: one at a time in a spawned worker process (started on
@@ -153,11 +144,6 @@ class CalibrationJobs:
     def get(self, job_id: str) -> Job | None:
         with self._lock:
             return self._jobs.get(job_id)
-
-    def jobs(self) -> list[Job]:
-        """Newest first."""
-        with self._lock:
-            return list(reversed(self._jobs.values()))
 
     def _forget_broken_pool(self, future: concurrent.futures.Future) -> None:
         if not future.cancelled() and isinstance(future.exception(), BrokenProcessPool):

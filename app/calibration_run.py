@@ -9,7 +9,7 @@ import json
 import os
 from pathlib import Path
 
-from experiments.calibration import calibrate, recorded_run
+from experiments.calibration import CalibrationError, calibrate, recorded_run
 from experiments.calibration_report import PROGRESS_FILE, write_calibration
 from experiments.executor import Executor
 from sim.soils import resolve_ground
@@ -27,6 +27,9 @@ def run_job(directory: str, recordings: list[str], start: str, fit: list[str], s
         temporary.write_text(json.dumps(event))
         os.replace(temporary, progress_path)
 
+    for path in recordings:
+        if not Path(path).is_file():
+            raise CalibrationError(f"no recording named {Path(path).name!r}; GET /api/recordings lists the recordings")
     soil, _ = resolve_ground(start)
     runs = [recorded_run(path, slope_deg) for path in recordings]
     with Executor(1) as executor:

@@ -1,9 +1,10 @@
 // The Recording panel's "Calibrate the soil" section: pick recordings, the start soil and the
 // parameters to fit, press Calibrate (POST /api/calibrations), watch the fit's progress (GET
 // /api/calibrations/{id}, polled while it runs), read its report (each parameter with its
-// uncertainty, the slip gap per run before and after, the plot), and restart the simulation on
-// the fitted soil (POST /api/calibrations/{id}/apply). The fit runs in a worker process of the
-// server; this page only asks and shows. Units: slopes in degrees, slip in percent.
+// uncertainty, the slip gap per run before and after, the plot, the fitted soil file), and
+// restart the simulation on the fitted soil (PUT /api/sim/soil with the report's fitted values).
+// The fit runs in a worker process of the server; this page only asks and shows. Units: slopes
+// in degrees, slip in percent.
 
 import { app } from "./state.js";
 import { setText, setTone } from "./dom.js";
@@ -23,7 +24,7 @@ const PARAMETERS = [
 const DEFAULT_FIT = new Set(["friction_angle", "shear_modulus"]);
 
 const $ = (id) => document.getElementById(id);
-const cal = { job: null, picked: new Set(), key: "", polling: false };
+const cal = { job: null, picked: new Set(), key: "", polling: false, fileUrl: null };
 
 function element(tag, props = {}, ...children) {
   const el = document.createElement(tag);
@@ -125,17 +126,16 @@ function renderReport(job) {
     report.runs.map((r) => [r.recording, r.slope_deg.toFixed(1), r.recorded.slip_pct.toFixed(1),
       r.before.slip_pct.toFixed(1), r.after.slip_pct.toFixed(1)]));
   runs.dataset.role = "runs";
-  const links = element("ul", { className: "analysis-files" });
   const children = [parameters, runs];
-  for (const f of job.files) {
-    if (f.name.endsWith(".png")) {
-      children.push(element("a", { href: f.url, target: "_blank", rel: "noopener" },
-        element("img", { src: f.url, alt: "Slip against slope: recorded, before and after the fit" })));
-    } else {
-      links.append(element("li", {}, element("a", { href: f.url, download: f.name, textContent: f.name })));
-    }
+  if (job.plot_png) {
+    children.push(element("img", { src: job.plot_png, alt: "Slip against slope: recorded, before and after the fit" }));
   }
-  children.push(links);
+  if (job.fitted_soil_toml) {
+    if (cal.fileUrl) URL.revokeObjectURL(cal.fileUrl);
+    const file = cal.fileUrl = URL.createObjectURL(new Blob([job.fitted_soil_toml], { type: "application/toml" }));
+    children.push(element("ul", { className: "analysis-files" }, element("li", {},
+      element("a", { href: file, download: "fitted_soil.toml", textContent: "fitted_soil.toml" }))));
+  }
   area.replaceChildren(...children);
 }
 
@@ -193,7 +193,7 @@ async function applyCalibration() {
   if (!cal.job) return;
   $("btn-cal-apply").disabled = true;
   try {
-    const answer = await api("POST", "/api/calibrations/" + cal.job.id + "/apply");
+    const answer = await api("PUT", "/api/sim/soil", cal.job.report.fitted);
     log("The simulation restarts on the fitted soil " + answer.soil + ".", "ok");
     setText($("cal-status"), "The simulation restarted on " + answer.soil + ".");
     setTone($("cal-status"), "ok");
@@ -201,13 +201,6 @@ async function applyCalibration() {
     log("Not restarted on the fitted soil: " + error.message, "danger");
   }
   renderControls();
-}
-
-async function loadLatest() {
-  try {
-    const { calibrations } = await api("GET", "/api/calibrations");
-    if (calibrations.length && !cal.job) { show(calibrations[0]); poll(); }
-  } catch { /* the section stays empty until the user starts one */ }
 }
 
 function pollList() {
@@ -222,5 +215,4 @@ export function wireCalibrate() {
   build(body);
   document.querySelector("#cal-fit").addEventListener("change", renderControls);
   pollList();
-  loadLatest();
 }

@@ -17,6 +17,7 @@ from experiments.calibration import FITTABLE
 from experiments.scenario_recording import scenario_meta, scenario_states, write_scenario_recording
 from experiments.scenarios import run_scenario
 from recording import SessionRecorder
+from sim.soil_file import soil_values
 from sim.soils import SOILS
 from tests.app.conftest import POLL_INTERVAL
 
@@ -76,15 +77,12 @@ def test_a_calibration_fits_reports_and_restarts_the_simulation_on_its_soil(cali
         assert parameter["fitted_deg"] == pytest.approx(44.0, abs=0.3) and parameter["uncertainty"] > 0.0
         for run in job["report"]["runs"]:
             assert abs(run["after"]["slip_gap_pp"]) < 0.5 < abs(run["before"]["slip_gap_pp"])
-        files = {f["name"]: f["url"] for f in job["files"]}
-        assert set(files) == {"fitted_soil.toml", "calibration.json", "slip_vs_slope.png"}
-        plot = http.get(files["slip_vs_slope.png"])
-        assert plot.status_code == 200 and plot.headers["content-type"] == "image/png" and plot.content[:4] == b"\x89PNG"
-        soil = tomllib.loads(http.get(files["fitted_soil.toml"]).text)
+        assert job["plot_png"].startswith("data:image/png;base64,iVBOR")  # a PNG's signature, base64
+        soil = tomllib.loads(job["fitted_soil_toml"])
         assert soil["name"] == "tephra_calibrated" and soil["friction_angle"] == pytest.approx(parameter["fitted"])
-        assert [j["id"] for j in http.get("api/calibrations").json()["calibrations"]][0] == job["id"]
+        assert job["report"]["fitted"]["friction_angle"] == soil["friction_angle"]
         assert server.state()["backend"]["details"]["soil"] == "tephra"
-        applied = http.post(f"api/calibrations/{job['id']}/apply")
+        applied = http.put("api/sim/soil", json=job["report"]["fitted"])
         assert applied.status_code == 202 and applied.json() == {"accepted": True, "soil": "tephra_calibrated"}
     state = server.wait_state(lambda s: s["backend"]["details"].get("soil") == "tephra_calibrated")
     assert state["backend"]["details"]["terrain"]["slope_deg"] == pytest.approx(6.0)  # same world, new soil
@@ -97,14 +95,12 @@ def test_a_recording_without_motion_fails_the_calibration_saying_why(calibration
         assert started.status_code == 202, started.text
         job = _wait_done(http, started.json()["id"])
         assert job["state"] == "failed" and "has no motion" in job["message"] and not job["can_apply"]
-        assert http.get(f"api/calibrations/{job['id']}/files/fitted_soil.toml").status_code == 409
-        assert http.post(f"api/calibrations/{job['id']}/apply").status_code == 409
+        assert job["report"] is None and job["fitted_soil_toml"] is None and job["plot_png"] is None
 
 
 @pytest.mark.parametrize(
     ("body", "status", "named"),
     [
-        ({"recordings": ["absent.mcap"], "start": "tephra", "fit": ["sinkage"]}, 404, "absent.mcap"),
         ({"recordings": ["../x.mcap"], "start": "tephra", "fit": ["sinkage"]}, 400, "is not valid"),
         ({"recordings": ["uphill_hidden_6deg.mcap"], "start": "hard", "fit": ["sinkage"]}, 422, "start"),
         ({"recordings": ["uphill_hidden_6deg.mcap"], "start": "tephra", "fit": ["porosity"]}, 422, "fit"),
@@ -118,7 +114,33 @@ def test_bad_requests_are_refused_naming_the_problem(calibration_server, body, s
         assert answer.status_code == status and named in answer.text
 
 
+def test_a_missing_recording_fails_the_calibration_naming_it(calibration_server):
+    with calibration_server.client() as http:
+        started = http.post("api/calibrations", json={"recordings": ["absent.mcap"], "start": "tephra", "fit": ["sinkage"]})
+        assert started.status_code == 202, started.text
+        job = _wait_done(http, started.json()["id"])
+        assert job["state"] == "failed" and "no recording named 'absent.mcap'" in job["message"]
+
+
 def test_an_unknown_calibration_is_a_404(calibration_server):
     with calibration_server.client() as http:
         assert http.get("api/calibrations/0123abcd").status_code == 404
-        assert http.post("api/calibrations/0123abcd/apply").status_code == 404
+
+
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        ({"sinkage": 0.0}, "sinkage"),
+        ({"deformable": False}, "deformable"),
+        ({"friction_angle": 2.0}, "friction_angle"),
+        ({"porosity": 0.3}, "porosity"),
+        ({"name": "../soil"}, "name must be"),
+    ],
+)
+def test_a_bad_soil_is_refused_and_the_simulation_keeps_its_own(calibration_server, change, named):
+    soil = {**soil_values(SOILS["eac1a"]), "name": "lab", **change}
+    before = calibration_server.state()["backend"]["details"]["soil"]
+    with calibration_server.client() as http:
+        answer = http.put("api/sim/soil", json=soil)
+    assert answer.status_code == 422 and named in answer.text
+    assert calibration_server.state()["backend"]["details"]["soil"] == before

@@ -2,34 +2,39 @@
 report, and restart the simulation on the fitted soil.
 
 POST /api/calibrations starts one (app.calibration_jobs: in a spawned worker process, never in
-the server's threads, one at a time); GET /api/calibrations/{id} is its state and progress, then
-its report (experiments.calibration: each parameter with its uncertainty, the gap per run before
-and after); GET .../files/{file} serves its fitted soil file, report and plot; POST .../apply
-rebuilds the simulation on the fitted soil through the control loop's reset (lease and e-stop
-rules as for POST /api/reset), and only when the backend is the simulation. Starting and applying
-need the token when one is set (a calibration takes a core for a while; applying resets the
-rover); reading needs nothing, like the recordings' analyses. The handlers are plain defs:
-FastAPI runs them in its thread pool, so reading the small progress and report files and
-starting the worker process never block the event loop.
+the server's threads, one at a time); GET /api/calibrations/{calibration_id} is its state and
+progress, then its report (experiments.calibration: each parameter with its uncertainty, the
+gap per run before and after), the fitted soil (as the soil file's fields and as the file's
+text) and the plot (a PNG data URL). PUT /api/sim/soil restarts the simulation on a soil given
+by its values (the fitted one, for the page's button): through the control loop's reset (lease
+and e-stop rules as for POST /api/reset), and only when the backend is the simulation.
+
+Starting a calibration and changing the soil need the token when one is set (a calibration
+takes a core for a while; a new soil resets the rover); reading needs nothing, like the
+recordings' analyses. A calibration is accepted before its recordings are read: one that is
+missing, or without slope, truth or motion, fails it, and its status says which and why. The
+handlers are plain defs: FastAPI runs them in its thread pool, so reading the small progress
+and report files and starting the worker process never block the event loop.
 """
 
 from __future__ import annotations
 
+import base64
+import math
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Path, status
-from fastapi.responses import FileResponse
 from pydantic import Field
 
 from app.api.deps import Driver, RuntimeDep, port_errors
 from app.api.models import RECORDING_NAME_PATTERN, ErrorOut, _In, _Out
-from app.api.routes.recordings import recording_path
-from app.calibration_jobs import FILES, CalibrationBusy, CalibrationRefused, Job
-from sim.soil_file import load_soil_file
-from sim.soils import GROUNDS, SOILS, SETUPS
+from app.calibration_jobs import CalibrationBusy, CalibrationRefused, Job
+from experiments.calibration_report import PLOT_FILE, SOIL_FILE
+from sim.soil_file import NAME_PATTERN, SoilFileError, soil_from_mapping
+from sim.soils import GROUNDS, SETUPS, SOILS
 
 router = APIRouter(prefix="/api/calibrations", tags=["calibration"])
-PREFIX = "/api/calibrations"
+soil_router = APIRouter(prefix="/api/sim", tags=["calibration"])
 
 #: The soils a calibration may start from: the ones with a slip model, and the setups on them.
 StartSoil = Literal[tuple(g for g in GROUNDS if g in SETUPS or SOILS[g].deformable)]  # type: ignore[valid-type]
@@ -40,9 +45,9 @@ CalibrationId = Annotated[
     str, Path(description="A calibration's id, as POST /api/calibrations answered it", examples=["0a1b2c3d"],
               json_schema_extra={"pattern": ID_PATTERN})
 ]
-FileName = Literal[FILES]  # type: ignore[valid-type]
-MEDIA_TYPES = {".png": "image/png", ".json": "application/json", ".toml": "application/toml"}
-UNKNOWN = {404: {"model": ErrorOut, "description": "No calibration with this id (the server forgets them at restart)"}}
+#: Where a started calibration's id leads (OpenAPI links, for clients and schemathesis' stateful runs).
+LINKS = {"GetCalibration": {"operationRef": "#/paths/~1api~1calibrations~1{calibration_id}/get",
+                            "parameters": {"calibration_id": "$response.body#/id"}}}
 
 
 class CalibrationStartIn(_In):
@@ -56,15 +61,42 @@ class CalibrationStartIn(_In):
     )
 
 
-class CalibrationFileOut(_Out):
-    name: str
-    url: str
+class SoilSourcesIn(_In):
+    """Where each value comes from (free text), as in a soil file's [sources] table."""
+
+    contact_friction: str | None = Field(None, max_length=500)
+    cohesion: str | None = Field(None, max_length=500)
+    friction_angle: str | None = Field(None, max_length=500)
+    shear_modulus: str | None = Field(None, max_length=500)
+    sinkage: str | None = Field(None, max_length=500)
+    rolling_resistance: str | None = Field(None, max_length=500)
+    strength_cv: str | None = Field(None, max_length=500)
+    variability_length: str | None = Field(None, max_length=500)
+
+
+class SoilIn(_In):
+    """A deformable soil, the fields of a soil file (sim.soil_file) in SI units: what a
+    calibration's report gives as `fitted`. The bounds are the soil file's, a little tighter
+    where a value at the edge would make no contact patch (sinkage, shear modulus)."""
+
+    name: str = Field(max_length=64, json_schema_extra={"pattern": NAME_PATTERN.pattern}, description="The soil's name")
+    label: str = Field(max_length=200, description="Free text")
+    deformable: Literal[True] = Field(description="The slip model applies (rigid ground is chosen with --soil hard)")
+    contact_friction: float = Field(gt=0.0, le=2.0, description="Coulomb friction of the wheel contact [-]")
+    cohesion: float = Field(ge=0.0, le=1.0e6, description="c [Pa]")
+    friction_angle: float = Field(gt=0.0, lt=math.pi / 2, description="phi [rad]")
+    shear_modulus: float = Field(ge=1.0e-4, le=1.0, description="Janosi-Hanamoto K [m]")
+    sinkage: float = Field(ge=1.0e-4, le=0.5, description="static sinkage z [m]")
+    rolling_resistance: float = Field(ge=0.0, le=1.0, description="f_rr [-]")
+    strength_cv: float = Field(ge=0.0, le=0.5, description="strength variation over the ground [-]")
+    variability_length: float = Field(gt=0.0, le=10.0, description="its correlation length [m]")
+    sources: SoilSourcesIn = Field(default_factory=SoilSourcesIn)
 
 
 class CalibrationOut(_Out):
-    """A calibration: running (progress), done (its report and files) or failed (why)."""
+    """A calibration: running (progress), done (its report, fitted soil and plot) or failed (why)."""
 
-    id: str
+    id: str = Field(description="Its id, for GET /api/calibrations/{calibration_id}", json_schema_extra={"pattern": ID_PATTERN})
     state: Literal["running", "done", "failed"]
     progress: float = Field(ge=0.0, le=1.0, description="Fraction of the fit's budget of candidate soils used")
     runs_simulated: int = Field(description="Recording replays simulated so far")
@@ -77,43 +109,46 @@ class CalibrationOut(_Out):
     slope_deg: float | None
     report: dict[str, Any] | None = Field(
         description="calibration.json once done: each parameter's start, fitted value and uncertainty "
-        "(standard deviation, soil file units), their correlation, the gap per run before and after"
+        "(standard deviation, soil file units), their correlation, the gap per run before and after, "
+        "and `fitted`, the fitted soil's values (PUT /api/sim/soil takes them)"
     )
-    files: list[CalibrationFileOut] = Field(description="The fitted soil file (TOML), the report (JSON), the plot (PNG)")
-    can_apply: bool = Field(description="Done, and the backend is the simulation: POST .../apply restarts it on the fitted soil")
+    fitted_soil_toml: str | None = Field(description="The fitted soil file (for --soil-file), once done")
+    plot_png: str | None = Field(description="Slip against slope (recorded, before, after) as a PNG data URL, once done")
+    can_apply: bool = Field(description="Done, and the backend is the simulation: PUT /api/sim/soil can restart it on the fit")
 
 
-class CalibrationsOut(_Out):
-    calibrations: list[CalibrationOut] = Field(description="Newest first")
-
-
-class CalibrationAppliedOut(_Out):
+class SoilAppliedOut(_Out):
     accepted: bool
     soil: str = Field(description="The soil the simulation restarts on")
 
 
 def _out(runtime, job: Job) -> CalibrationOut:
     facts = job.status()
-    files = [CalibrationFileOut(name=f, url=f"{PREFIX}/{job.id}/files/{f}") for f in facts.pop("files")]
-    return CalibrationOut(**facts, files=files, can_apply=facts["state"] == "done" and runtime.simulated)
-
-
-def _job(runtime, job_id: str) -> Job:
-    job = runtime.calibrations.get(job_id)
-    if job is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no calibration {job_id!r}; GET /api/calibrations lists them")
-    return job
+    files = facts.pop("files")
+    toml = plot = None
+    if SOIL_FILE in files:
+        toml = (job.directory / SOIL_FILE).read_text()
+        plot = "data:image/png;base64," + base64.b64encode((job.directory / PLOT_FILE).read_bytes()).decode()
+    return CalibrationOut(**facts, fitted_soil_toml=toml, plot_png=plot,
+                          can_apply=facts["state"] == "done" and runtime.simulated)
 
 
 @router.post(
     "", status_code=202, response_model=CalibrationOut,
-    responses={400: {"model": ErrorOut, "description": "A name that is not a recording file name"},
-               404: {"model": ErrorOut, "description": "No such recording"},
+    responses={202: {"description": "Accepted: the calibration runs; poll its status", "links": LINKS},
+               400: {"model": ErrorOut, "description": "A name that is not a recording file name"},
                409: {"model": ErrorOut, "description": "A calibration is running, or a recording is still being written"}},
-    summary="Start fitting the simulated soil to recordings (in a worker process; poll GET .../{id})",
+    summary="Start fitting the simulated soil to recordings (in a worker process; poll GET .../{calibration_id})",
 )
 def start_calibration(runtime: RuntimeDep, body: CalibrationStartIn, _driver: Driver) -> CalibrationOut:
-    paths = [recording_path(runtime, name) for name in body.recordings]
+    paths = []
+    for name in body.recordings:
+        try:
+            paths.append(runtime.recorder.path_for(name))
+        except ValueError as error:
+            raise HTTPException(status.HTTP_400_BAD_REQUEST, str(error)) from None
+        except FileNotFoundError:  # the calibration fails on it, naming it
+            paths.append(runtime.recorder.directory / name)
     recorder = runtime.recorder.status()
     if recorder["recording"] and recorder["name"] in body.recordings:
         raise HTTPException(status.HTTP_409_CONFLICT,
@@ -127,47 +162,36 @@ def start_calibration(runtime: RuntimeDep, body: CalibrationStartIn, _driver: Dr
     return _out(runtime, job)
 
 
-@router.get("", response_model=CalibrationsOut, summary="The calibrations of this server run, newest first")
-def list_calibrations(runtime: RuntimeDep) -> CalibrationsOut:
-    return CalibrationsOut(calibrations=[_out(runtime, job) for job in runtime.calibrations.jobs()])
-
-
-@router.get("/{job_id}", response_model=CalibrationOut, responses=UNKNOWN,
-            summary="A calibration's state and progress; its report once done")
-def get_calibration(runtime: RuntimeDep, job_id: CalibrationId) -> CalibrationOut:
-    return _out(runtime, _job(runtime, job_id))
-
-
 @router.get(
-    "/{job_id}/files/{file}", response_class=FileResponse,
-    responses={200: {"content": {"image/png": {}, "application/json": {}, "application/toml": {}},
-                     "description": "A file of the calibration"},
-               **UNKNOWN, 409: {"model": ErrorOut, "description": "The calibration has not finished, or failed"}},
-    summary="A finished calibration's fitted soil file (TOML), report (JSON) or plot (PNG)",
+    "/{calibration_id}", response_model=CalibrationOut,
+    responses={404: {"model": ErrorOut, "description": "No calibration with this id (the server forgets them at restart)"}},
+    summary="A calibration's state and progress; its report, fitted soil and plot once done",
 )
-def calibration_file(runtime: RuntimeDep, job_id: CalibrationId, file: FileName) -> FileResponse:
-    job = _job(runtime, job_id)
-    if job.fitted_soil_path is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"calibration {job_id} has no files: it is {job.status()['state']}")
-    target = job.directory / file  # one of FILES: the request never builds a path of its own
-    return FileResponse(target, media_type=MEDIA_TYPES[target.suffix], filename=file)
+def get_calibration(runtime: RuntimeDep, calibration_id: CalibrationId) -> CalibrationOut:
+    job = runtime.calibrations.get(calibration_id)
+    if job is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no calibration {calibration_id!r}; GET /api/calibrations lists them")
+    return _out(runtime, job)
 
 
-@router.post(
-    "/{job_id}/apply", status_code=202, response_model=CalibrationAppliedOut,
-    responses={**UNKNOWN, 409: {"model": ErrorOut, "description": "Not finished, not the simulation, another "
-                                "client holds the lease, or the e-stop is latched"}},
-    summary="Restart the simulation on the fitted soil (a reset: the rover back at its start, stopped)",
+@soil_router.put(
+    "/soil", status_code=202, response_model=SoilAppliedOut,
+    responses={409: {"model": ErrorOut, "description": "Not the simulation, another client holds the lease, or the "
+                                                        "e-stop is latched"}},
+    summary="Restart the simulation on this soil (a reset: the rover back at its start, stopped)",
 )
-def apply_calibration(runtime: RuntimeDep, job_id: CalibrationId, driver: Driver) -> CalibrationAppliedOut:
-    job = _job(runtime, job_id)
-    path = job.fitted_soil_path
-    if path is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"calibration {job_id} has no fitted soil: it is {job.status()['state']}")
+def set_soil(runtime: RuntimeDep, body: SoilIn, driver: Driver) -> SoilAppliedOut:
+    """The soil's values as a soil file holds them (a calibration's report.fitted); the wheel set
+    stays. The simulation takes it with the reset, which the lease and e-stop rules allow or refuse."""
     if not runtime.simulated:
         raise HTTPException(status.HTTP_409_CONFLICT,
                             f"the backend is {runtime.settings.rover.backend!r}: only the simulation's soil can be changed")
-    soil = load_soil_file(path)
+    values = body.model_dump()
+    values["sources"] = {k: v for k, v in values["sources"].items() if v is not None}
+    try:
+        soil = soil_from_mapping(values, "PUT /api/sim/soil")
+    except SoilFileError as error:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(error)) from None
     with port_errors():
         runtime.restart_on_soil(soil, source=driver)
-    return CalibrationAppliedOut(accepted=True, soil=soil.name)
+    return SoilAppliedOut(accepted=True, soil=soil.name)
