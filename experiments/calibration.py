@@ -334,8 +334,9 @@ def calibrate(
 
     executor: where the replays run (default: this process); bounds: per parameter (low,
     high) in the soil file's units, replacing FITTABLE's; max_evaluations: budget of candidate
-    soils replayed (the Jacobian's included; the fit stops at its last full iteration); name: the fitted soil's name (default <start>_calibrated); progress(dict):
-    called after each simulated run with runs, evaluations, max_evaluations.
+    soils replayed (the Jacobian's included; the fit stops at its last full iteration); name:
+    the fitted soil's name (default <start>_calibrated); progress(dict): called after each
+    simulated run with runs, evaluations, max_evaluations.
     CalibrationError for bad input or a failed replay.
     """
     runs = list(recordings)

@@ -72,9 +72,9 @@ class SimConfig:
     """What to simulate.
 
     terrain: FlatTerrain(), InclineTerrain(slope, heading) or HeightfieldTerrain(seed, ...).
-    soil: "hard", "tephra", "eac1a", a paper setup "A" (tephra, low grousers) / "B"
-        (EAC-1A, high grousers), or a sim.soils.Soil (a soil file's). wheel_set: "low_grousers" | "high_grousers" | None (the
-        setup's, else low grousers).
+    soil: "hard", "tephra", "eac1a", a paper setup "A" (tephra, low grousers) / "B" (EAC-1A,
+        high grousers), or a sim.soils.Soil (a soil file's). wheel_set: "low_grousers" |
+        "high_grousers" | None (the setup's, else low grousers).
     sensors: the encoder model. start_pose: (x [m], y [m], yaw [rad]) in the world frame.
     solver_iterations: PyBullet constraint-solver iterations per step [-], 5..200.
     settle_time: time the rover stands, wheels held, after a reset before time 0 [s], 0..5.
@@ -155,11 +155,7 @@ class SimWorld:
         self.config = config if config is not None else SimConfig()
         self.soil, self.wheel_set = self.config.ground
         self.geometry = RoverGeometry.archimede(self.wheel_set)
-        self._slip_model = (
-            SlipModel(self.soil, self.wheel_set, self.geometry.wheel_radius, WHEEL_WIDTH, seed=self.config.soil_seed)
-            if self.soil.deformable
-            else None
-        )
+        self._slip_model = self._slip_model_for(self.soil, self.config.soil_seed)
         self._encoders = Encoders(self.config.sensors)
         # The filter's gain per update of the slip model (one every SLIP_UPDATE_STEPS steps).
         update_period = SLIP_UPDATE_STEPS * DT
@@ -194,16 +190,13 @@ class SimWorld:
         return self._client
 
     def set_soil(self, soil: Soil) -> None:
-        """Simulate `soil` from the next reset() on, with the same wheel set (a rebuild of the
-        ground's friction and the slip model; the rover's geometry does not change)."""
-        config = dataclasses.replace(self.config, soil=soil, wheel_set=self.wheel_set)
-        self.soil, _ = config.ground
-        self._slip_model = (
-            SlipModel(self.soil, self.wheel_set, self.geometry.wheel_radius, WHEEL_WIDTH, seed=config.soil_seed)
-            if self.soil.deformable
-            else None
-        )
-        self.config = config
+        """Simulate `soil` from the next reset() on, with the same wheel set and geometry."""
+        self.config = dataclasses.replace(self.config, soil=soil, wheel_set=self.wheel_set)
+        self.soil, _ = self.config.ground
+        self._slip_model = self._slip_model_for(self.soil, self.config.soil_seed)
+
+    def _slip_model_for(self, soil: Soil, seed: int) -> SlipModel | None:
+        return SlipModel(soil, self.wheel_set, self.geometry.wheel_radius, WHEEL_WIDTH, seed=seed) if soil.deformable else None
 
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         """Rebuild the world with the rover at pose (x [m], y [m], yaw [rad]) (default: the start pose), stopped.
