@@ -10,6 +10,10 @@ recorded and simulated runs, the reality gap, and campaigns of many runs.
 - experiments.report_cli: `archimede report` (recording PATH | gap PATH);
 - experiments.scenarios, experiments.scenario_report, experiments.scenario_cli: the paper's
   experiments in simulation, their files, `archimede scenario`;
+- experiments.scenario_recording: a scenario run as an MCAP recording in the app's format;
+- experiments.calibration, experiments.calibration_report, experiments.calibration_cli: the soil
+  fitted to recorded drives, its files, `archimede calibrate`;
+- experiments.soil_cli: `archimede soil` (the soils as soil files, sim.soil_file);
 - experiments.executor: batches of runs in this process, on local worker processes or on Ray;
 - experiments.campaign: parameter sweeps over scenarios on local worker processes or a Ray
   cluster; `main(argv)` is `archimede campaign` (specs in experiments/specs/*.toml).
