@@ -1,4 +1,5 @@
-"""`archimede campaign slope_sweep --ray ADDRESS` on a real Ray head, every service on loopback.
+"""`archimede campaign slope_sweep --ray ADDRESS` (and `archimede calibrate --ray ADDRESS`) on a real
+Ray head, every service on loopback.
 
 The head runs in a temporary HOME and temp dir with token authentication (a token generated for
 it), started by the `ray` command line as a cluster operator would, and stopped by signalling its own
@@ -11,8 +12,10 @@ STACK_NOTES.md make it loopback-only: RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 in the
 from __future__ import annotations
 
 import csv
+import dataclasses
 import ipaddress
 import json
+import math
 import os
 import queue
 import shutil
@@ -28,6 +31,11 @@ from pathlib import Path
 import pytest
 
 from experiments import campaign
+from experiments.calibration import calibrate, recorded_run
+from experiments.scenario_recording import write_scenario_recording
+from experiments.scenarios import run_scenario
+from sim.soil_file import load_soil_file
+from sim.soils import SOILS
 
 #: How long `ray start` / `ray stop` may take on a loaded 2-core machine [s].
 RAY_COMMAND_TIMEOUT = 120
@@ -186,3 +194,25 @@ def test_a_cluster_that_is_not_there_is_a_clear_error(tmp_path, capsys):
     assert code == campaign.EXIT_NO_RAY
     assert "cannot connect to the Ray cluster" in capsys.readouterr().err
     assert not (tmp_path / "out" / "results.csv").exists()
+
+
+def test_a_calibration_on_ray_is_the_calibration_here(ray_head, tmp_path):
+    """`archimede calibrate --ray ADDRESS`: the replays of each evaluation run on the cluster's
+    workers (through the campaign executor), and the fit is the one made in this process."""
+    address, env, _, archimede_bin = ray_head
+    hidden = dataclasses.replace(SOILS["tephra"], name="hidden", friction_angle=math.radians(43.0))
+    for slope in (6.0, 16.0):
+        write_scenario_recording(run_scenario("uphill", soil=hidden, slope_deg=slope, duration=2.5, keep_ticks=True),
+                                 tmp_path / "rec", f"uphill_{slope:g}deg")
+    done = subprocess.run(
+        [str(archimede_bin), "calibrate", str(tmp_path / "rec"), "--start", "tephra", "--fit", "friction_angle",
+         "--out", str(tmp_path / "out"), "--ray", address, "--quiet"],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads((tmp_path / "out" / "calibration.json").read_text())
+    assert report["executor"]["kind"] == "ray" and report["executor"]["workers"] >= 1
+    here = calibrate([recorded_run(p) for p in sorted((tmp_path / "rec").glob("*.mcap"))], SOILS["tephra"],
+                     ["friction_angle"])
+    assert load_soil_file(tmp_path / "out" / "fitted_soil.toml").friction_angle == here.fitted.friction_angle
+    assert math.degrees(here.fitted.friction_angle) == pytest.approx(43.0, abs=0.3)
