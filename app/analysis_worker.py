@@ -153,9 +153,10 @@ def _running(pid: int) -> bool:
 
 
 def init_worker() -> None:
-    """In a worker (this one's, and app.calibration_jobs'), at its start: leave Ctrl-C to the server (a terminal sends SIGINT to the
-    whole process group; the server stops the worker itself), and exit when the server dies
-    without stopping it (SIGKILL), rather than linger as an orphan."""
+    """In a worker (this one's, and app.calibration_jobs'), at its start: leave Ctrl-C to the
+    server (a terminal sends SIGINT to the whole process group; the server stops the worker
+    itself), and exit when the server dies without stopping it (SIGKILL), rather than linger as
+    an orphan."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = multiprocessing.parent_process()
     if parent is not None:

@@ -236,7 +236,8 @@ def create_app(
         # rendered as JSON (a 500); plain() turns non-finite numbers into null.
         return JSONResponse(status_code=422, content={"detail": plain(jsonable_encoder(error.errors()))})
 
-    routers = (*ROUTERS, recordings.router, analysis.router, calibration.router, calibration.soil_router, replay.router, relay.router)
+    routers = (*ROUTERS, recordings.router, analysis.router, calibration.router, calibration.soil_router, replay.router,
+               relay.router)
     for router in routers:
         app.include_router(router)
     _add_docs(app)
