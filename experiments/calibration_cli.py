@@ -63,7 +63,8 @@ def _parser() -> argparse.ArgumentParser:
                                      description="Fit the simulated soil's parameters to recorded drives.")
     parser.add_argument("recordings", nargs="+", type=Path, metavar="RECORDING",
                         help="MCAP recordings, or directories of them")
-    parser.add_argument("--start", required=True, help=f"start soil: {', '.join(GROUNDS)} or a soil file (.toml)")
+    deformable = [g for g in GROUNDS if resolve_ground(g)[0].deformable]
+    parser.add_argument("--start", required=True, help=f"start soil: {', '.join(deformable)} or a soil file (.toml)")
     parser.add_argument("--fit", required=True, help=f"comma-separated parameters to fit: {', '.join(FITTABLE)}")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     where = parser.add_mutually_exclusive_group()
