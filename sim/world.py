@@ -81,9 +81,9 @@ class SimConfig:
     """What to simulate.
 
     terrain: FlatTerrain(), InclineTerrain(slope, heading) or HeightfieldTerrain(seed, ...).
-    soil: "hard", "tephra", "eac1a", or a paper setup "A" (tephra, low grousers) / "B"
-        (EAC-1A, high grousers). wheel_set: "low_grousers" | "high_grousers" | None (the
-        setup's, else low grousers).
+    soil: "hard", "tephra", "eac1a", a paper setup "A" (tephra, low grousers) / "B" (EAC-1A,
+        high grousers), or a sim.soils.Soil (a soil file's). wheel_set: "low_grousers" |
+        "high_grousers" | None (the setup's, else low grousers).
     sensors: the encoder model. start_pose: (x [m], y [m], yaw [rad]) in the world frame.
     solver_iterations: PyBullet constraint-solver iterations per step [-], 5..200; None (the
         default): SOLVER_ITERATIONS, or HEIGHTFIELD_SOLVER_ITERATIONS on a heightfield.
@@ -94,7 +94,7 @@ class SimConfig:
     """
 
     terrain: Terrain = FlatTerrain()
-    soil: str = "hard"
+    soil: str | Soil = "hard"
     wheel_set: str | None = None
     sensors: SensorConfig = SensorConfig()
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -174,11 +174,7 @@ class SimWorld:
         self.config = config if config is not None else SimConfig()
         self.soil, self.wheel_set = self.config.ground
         self.geometry = RoverGeometry.archimede(self.wheel_set)
-        self._slip_model = (
-            SlipModel(self.soil, self.wheel_set, self.geometry.wheel_radius, WHEEL_WIDTH, seed=self.config.soil_seed)
-            if self.soil.deformable
-            else None
-        )
+        self._slip_model = self._slip_model_for(self.soil, self.config.soil_seed)
         self._encoders = Encoders(self.config.sensors)
         # The filter's gain per update of the slip model (one every SLIP_UPDATE_STEPS steps).
         update_period = SLIP_UPDATE_STEPS * DT
@@ -211,6 +207,15 @@ class SimWorld:
     def client(self) -> int:
         """The PyBullet physics client id (pass it as physicsClientId)."""
         return self._client
+
+    def set_soil(self, soil: Soil) -> None:
+        """Simulate `soil` from the next reset() on, with the same wheel set and geometry."""
+        self.config = dataclasses.replace(self.config, soil=soil, wheel_set=self.wheel_set)
+        self.soil, _ = self.config.ground
+        self._slip_model = self._slip_model_for(self.soil, self.config.soil_seed)
+
+    def _slip_model_for(self, soil: Soil, seed: int) -> SlipModel | None:
+        return SlipModel(soil, self.wheel_set, self.geometry.wheel_radius, WHEEL_WIDTH, seed=seed) if soil.deformable else None
 
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         """Rebuild the world with the rover at pose (x [m], y [m], yaw [rad]) (default: the start pose), stopped.
