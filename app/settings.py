@@ -263,6 +263,13 @@ class SimSettings(_Group):
         description="Simulated ground from a soil file (TOML, see `archimede soil show tephra`) instead of --soil",
     )
 
+    @model_validator(mode="after")
+    def _one_soil(self) -> "SimSettings":
+        # Both would leave the operator guessing which ground the rover is on.
+        if self.soil_file is not None and "soil" in self.model_fields_set:
+            raise ValueError("give --soil or --soil-file, not both")
+        return self
+
     def ground(self):
         """What the simulation is given as its soil: the soil file's Soil, else the soil's name."""
         return self.soil if self.soil_file is None else load_soil_file(self.soil_file)

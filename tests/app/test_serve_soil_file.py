@@ -46,6 +46,14 @@ def test_a_missing_soil_file_refuses_the_start(tmp_path):
     assert result.returncode == 2 and "cannot read soil file" in result.stderr and "absent.toml" in result.stderr
 
 
+def test_a_soil_file_with_a_soil_name_too_refuses_the_start(tmp_path):
+    path = tmp_path / "tephra.toml"
+    path.write_text(soil_toml(SOILS["tephra"]))
+    result = _serve("--soil", "B", "--soil-file", str(path))
+    assert result.returncode == 2 and "give --soil or --soil-file, not both" in result.stderr
+    assert "http://" not in result.stdout + result.stderr
+
+
 def test_serve_simulates_the_soil_of_the_file(launch, tmp_path):
     soil = dataclasses.replace(SOILS["eac1a"], name="lab_regolith", friction_angle=math.radians(36.0))
     path = tmp_path / "lab.toml"
