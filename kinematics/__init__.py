@@ -15,6 +15,7 @@ from .projection import POLICIES, check_policy
 from .regions import RegionPolygon, Regions, regions
 from .sets import translation_intervals
 from .solve import Solution, admissible, default_geometry, icr_of, solve
+from .turning import min_turn_radii, min_turn_radius
 from .transition import STEER_JUMP_THRESHOLD, TransitionPlan, plan_transition, regions_joined
 
 __all__ = [
@@ -42,6 +43,8 @@ __all__ = [
     "forward",
     "get_mode",
     "icr_of",
+    "min_turn_radii",
+    "min_turn_radius",
     "integrate_se2",
     "plan_transition",
     "regions",

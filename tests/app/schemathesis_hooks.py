@@ -7,6 +7,11 @@ schema-valid pair outside the disc is refused with the documented 422, which sch
 positive_data_acceptance check (ST202) would report. Only that failure is dropped, and only when
 the request really was outside the disc and the answer was that 422: any other rejection of
 valid data on these operations (an unknown mode, a wrong bound) still fails the run.
+
+A second rule of the same kind: each steering range [low, high] of POST /api/regions and POST
+/api/geometry needs low < high and a span under 180 deg, a relation between two numbers the
+schema can only bound each on its own (GeometryIn's description states it). The same failure is
+dropped there, and only when app.whatif's own check refuses the request's ranges.
 """
 
 from __future__ import annotations
@@ -16,9 +21,12 @@ import math
 import schemathesis
 
 from app.settings import API_MAX_LINEAR_SPEED
+from app.whatif import check_steer_limits_deg
 
 #: The operations whose body carries vx and vy under the disc rule.
 DISC_OPERATIONS = frozenset({("POST", "/api/command"), ("POST", "/api/solve")})
+#: The operations whose body carries steering ranges under the range rule.
+RANGE_OPERATIONS = frozenset({("POST", "/api/regions"), ("POST", "/api/geometry")})
 #: Code of schemathesis' "schema-valid request rejected" failure.
 POSITIVE_DATA_REJECTED = "ST202"
 
@@ -32,13 +40,25 @@ def outside_disc(body: object) -> bool:
     return numbers and math.hypot(vx, vy) > API_MAX_LINEAR_SPEED
 
 
+def ranges_refused(body: object) -> bool:
+    """The body is a JSON object whose steer_limits_deg app.whatif refuses (low >= high, a span
+    of 180 deg or more)."""
+    if not isinstance(body, dict):
+        return False
+    try:
+        check_steer_limits_deg(body.get("steer_limits_deg"))
+    except (ValueError, TypeError):
+        return True
+    return False
+
+
 @schemathesis.hook
 def filter_failure(context, failure, case, response) -> bool:
-    """False (drop) for the disc rule's 422 on schema-valid data; True (keep) for all else."""
-    disc_refusal = (
-        getattr(failure, "code", None) == POSITIVE_DATA_REJECTED
-        and (case.method.upper(), case.operation.path) in DISC_OPERATIONS
-        and response.status_code == 422
-        and outside_disc(case.body)
-    )
-    return not disc_refusal
+    """False (drop) for the disc rule's and the range rule's 422 on schema-valid data; True
+    (keep) for all else."""
+    if getattr(failure, "code", None) != POSITIVE_DATA_REJECTED or response.status_code != 422:
+        return True
+    operation = (case.method.upper(), case.operation.path)
+    disc_refusal = operation in DISC_OPERATIONS and outside_disc(case.body)
+    range_refusal = operation in RANGE_OPERATIONS and ranges_refused(case.body)
+    return not (disc_refusal or range_refusal)

@@ -12,14 +12,18 @@ from fastapi import APIRouter, HTTPException, Query, status
 from app.api.deps import Control
 from app.api.models import DriveModeName, PointOut, RegionPolygonOut, RegionsOut, SolveIn, SolveOut, TwistOut
 from app.settings import API_MAX_LINEAR_SPEED
-from kinematics import Region, RoverGeometry, regions, solve
+from kinematics import Region, Regions, RoverGeometry, regions, solve
 
 router = APIRouter(prefix="/api", tags=["kinematics"])
 
 
 @functools.lru_cache(maxsize=64)
 def _regions(mode: str, extent: float, geometry: RoverGeometry) -> RegionsOut:
-    shapes = regions(mode, geometry, extent)
+    return regions_out(regions(mode, geometry, extent))
+
+
+def regions_out(shapes: Regions) -> RegionsOut:
+    """The API's form of kinematics.regions' answer (GET and POST /api/regions)."""
     return RegionsOut(
         mode=shapes.mode,
         extent=shapes.extent,
