@@ -29,8 +29,9 @@ def make_backend(settings: Settings, geometry: RoverGeometry) -> Backend:
     return primary
 
 
-def make_sim(settings: Settings) -> Backend:
-    """The simulation on the configured terrain and soil, paced to the wall clock."""
+def make_sim(settings: Settings, geometry: RoverGeometry | None = None, urdf: str | None = None) -> Backend:
+    """The simulation on the configured terrain and soil, paced to the wall clock; with
+    `geometry` and its generated `urdf`, an edited rover (app.sim_geometry)."""
     import sim
 
     return sim.make_backend(
@@ -41,6 +42,8 @@ def make_sim(settings: Settings) -> Backend:
         heading_deg=settings.sim.slope_heading_deg,
         seed=settings.sim.seed,
         realtime=True,
+        geometry=geometry,
+        urdf=urdf,
     )
 
 

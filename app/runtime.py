@@ -33,10 +33,12 @@ from recording import SessionRecorder
 from .analysis_worker import AnalysisWorker
 from .control import ControlLoop
 from .gui import RoverGui
+from .gui.whatif import WhatIfPanel
 from .port import ControlPort
 from .replay import Replay, ReplayPort, ReplayReadOnly
 from .scene import RoverScene
 from .settings import Settings
+from .sim_geometry import GeometryRefused, UrdfFiles, moving_problem, refusal, start_sim
 from .viser_private import start_private_viser
 
 log = logging.getLogger(__name__)
@@ -120,6 +122,11 @@ class Runtime:
         self.viser_secret: str | None = None  # the relay's pass to the private viser port
         self.scene: RoverScene | None = None
         self.gui: RoverGui | None = None
+        self.whatif: WhatIfPanel | None = None
+        # Held by the scene thread for each update and by apply_geometry while it swaps the scene.
+        self._scene_lock = threading.Lock()
+        self._apply_lock = threading.Lock()  # one geometry change at a time
+        self._urdf_files = UrdfFiles()
         self._scene_stop = threading.Event()
         self._scene_thread: threading.Thread | None = None
         self.recorder = SessionRecorder(settings.recording.recordings_dir, geometry=self.geometry)
@@ -155,6 +162,8 @@ class Runtime:
                 max_yaw_rate=self.settings.control.max_yaw_rate,
             )
             self.scene = RoverScene(self.viser, self.geometry, urdf_path(self.settings.rover.wheel_set), self.port)
+            sim = self.settings.rover.backend == "sim"
+            self.whatif = WhatIfPanel(self.viser, self.port, self.geometry, apply=self.apply_geometry if sim else None)
             self._scene_thread = threading.Thread(target=self._scene_loop, name="viser-scene", daemon=True)
             self._scene_thread.start()
         except BaseException:
@@ -169,7 +178,7 @@ class Runtime:
             self._scene_thread.join(timeout=1.0)
             self._scene_thread = None
         _quietly(self.close_replay, "close_replay")
-        for name in ("scene", "gui"):
+        for name in ("whatif", "scene", "gui"):
             part = getattr(self, name)
             if part is not None:
                 _quietly(part.close, f"{name}.close")
@@ -184,6 +193,42 @@ class Runtime:
         _quietly(self.recorder.close, "recorder.close")
         if self.backend is not None:
             _quietly(self.backend.close, "backend.close")
+        _quietly(self._urdf_files.close, "urdf_files.close")
+
+    # -- an edited rover in the simulation -----------------------------------------------------
+    def apply_geometry(self, geometry: RoverGeometry, source: str) -> None:
+        """Restart the simulated rover as `geometry` (app.sim_geometry): blocks while PyBullet
+        loads (call it off the event loop). GeometryRefused with the reason when it may not (the
+        real rover, a replay, a recording, the rover moving), LeaseError when another client
+        holds the lease; on a failure to build the new world the old rover keeps running."""
+        with self._apply_lock:
+            problem = refusal(self.settings, self.port is not None and self.port.replaying, self.recorder.active)
+            if problem is None and self.control is None:
+                problem = "the server is not running"
+            if problem is not None:
+                raise GeometryRefused(problem)
+            self.control.take_control(source)  # the lease free or the caller's, as for a reset
+            problem = moving_problem(self.control.snapshot())
+            if problem is not None:
+                raise GeometryRefused(problem)
+            urdf = self._urdf_files.write(geometry)
+            try:
+                backend = start_sim(self.settings, geometry, urdf)
+            except Exception as error:  # PyBullet refusing the edited rover: the old one runs on
+                log.exception("the edited rover could not be simulated")
+                raise GeometryRefused(f"the simulation could not be built with this geometry: {error}") from None
+            old = self.backend
+            self.control.stop()  # closes the sends, stops the old rover's wheels
+            self.control.replace_backend(backend, geometry)
+            self.backend, self.geometry = backend, geometry
+            self.control.start()
+            self.recorder.geometry = geometry
+            _quietly(old.close, "backend.close")
+            with self._scene_lock:
+                _quietly(self.scene.close, "scene.close")
+                self.scene = RoverScene(self.viser, geometry, urdf, self.port)
+            self.whatif.set_geometry(geometry)
+            log.info("simulated rover restarted with an edited geometry by %s: %s", source, geometry.describe())
 
     def viser_clients(self) -> int:
         return 0 if self.viser is None else len(self.viser.get_clients())
@@ -269,8 +314,10 @@ class Runtime:
         while not self._scene_stop.wait(period):
             try:
                 state = self._scene_state()
-                self.scene.update(state)
+                with self._scene_lock:
+                    self.scene.update(state)
                 self.gui.update(state)
+                self.whatif.update(state)
                 failures = 0
             except Exception:
                 failures += 1

@@ -72,7 +72,7 @@ def whatif_geometry(
         steer_limits=np.radians(limits),
         max_wheel_speed=base.max_wheel_speed,
         max_steer_rate=base.max_steer_rate,
-        name=f"{base.name}_whatif",
+        name=base.name if base.name.endswith("_whatif") else f"{base.name}_whatif",
     )
 
 

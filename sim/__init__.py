@@ -14,8 +14,12 @@ Importing `sim` loads nothing heavy; `make_backend` and the submodules import Py
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from description.terrain import make_terrain
+
+if TYPE_CHECKING:
+    from kinematics import RoverGeometry
 
 __all__ = ["make_backend"]
 
@@ -31,12 +35,15 @@ def make_backend(
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
     realtime: bool = True,
     command_timeout: float = 0.5,
+    geometry: RoverGeometry | None = None,
+    urdf: str | None = None,
 ):
     """A SimBackend from plain settings (for the app's settings and CLI flags).
 
     terrain: "flat" | "incline" (slope_deg 0..30 [deg], rising towards heading_deg [deg]) |
     "heightfield" (seeded with `seed`). soil: "hard", "A", "B", "tephra", "eac1a". wheel_set:
     "low_grousers" | "high_grousers" | None (the setup's). start_pose: (x [m], y [m], yaw [rad]).
+    geometry, urdf: an edited rover and the URDF generated for it (see sim.world.SimConfig).
     Call .start() on the result, .close() at the end.
     """
     from sim.backend import SimBackend
@@ -50,5 +57,7 @@ def make_backend(
         wheel_set=wheel_set,
         start_pose=start_pose,
         soil_seed=seed,
+        geometry=geometry,
+        urdf=urdf,
     )
     return SimBackend(config, realtime=realtime, command_timeout=command_timeout)

@@ -81,6 +81,7 @@ class SimConfig:
     slip_time_constant: low-pass time constant of the slip model's inputs (drive force, normal
         force) [s], 0.005..2.
     soil_seed: seed of the soil's strength field (sim/soils.py), an int.
+    geometry, urdf: an edited rover (the wheel set's wheels) and the file generate_urdf wrote for it.
     """
 
     terrain: Terrain = FlatTerrain()
@@ -92,9 +93,13 @@ class SimConfig:
     settle_time: float = 0.5
     slip_time_constant: float = 0.1
     soil_seed: int = 0
+    geometry: RoverGeometry | None = None
+    urdf: str | None = None
 
     def __post_init__(self) -> None:
         resolve_ground(self.soil, self.wheel_set)  # raises ValueError naming the choices
+        if (self.geometry is None) != (self.urdf is None):
+            raise ValueError("geometry and urdf go together: an edited rover needs the URDF generated for it")
         _check_pose(self.start_pose)
         if not (isinstance(self.solver_iterations, int) and 5 <= self.solver_iterations <= 200):
             raise ValueError(f"solver_iterations must be an int in [5, 200], got {self.solver_iterations!r}")
@@ -154,7 +159,8 @@ class SimWorld:
     def __init__(self, config: SimConfig | None = None) -> None:
         self.config = config if config is not None else SimConfig()
         self.soil, self.wheel_set = self.config.ground
-        self.geometry = RoverGeometry.archimede(self.wheel_set)
+        self.geometry = self.config.geometry if self.config.geometry is not None else RoverGeometry.archimede(self.wheel_set)
+        self._urdf = self.config.urdf if self.config.urdf is not None else str(urdf_path(self.wheel_set))
         self._slip_model = (
             SlipModel(self.soil, self.wheel_set, self.geometry.wheel_radius, WHEEL_WIDTH, seed=self.config.soil_seed)
             if self.soil.deformable
@@ -218,7 +224,7 @@ class SimWorld:
 
         base_position, base_orientation = self._spawn_pose(x, y, yaw)
         self.rover_id = p.loadURDF(
-            str(urdf_path(self.wheel_set)), base_position, base_orientation, flags=_URDF_FLAGS, physicsClientId=cid
+            self._urdf, base_position, base_orientation, flags=_URDF_FLAGS, physicsClientId=cid
         )
         joints = {
             p.getJointInfo(self.rover_id, i, physicsClientId=cid)[1].decode(): i

@@ -35,6 +35,8 @@ class GeometryIn(_In):
     __doc__ = f"""An edited rover: the Archimede's wheel radius and servos with these steering ranges,
     half-wheelbase and half-track (wheels at (+-lx, +-ly)). {RANGE_RULE}."""
 
+    model_config = ConfigDict(json_schema_extra={"examples": [ARCHIMEDE_EXAMPLE]})
+
     steer_limits_deg: Annotated[tuple[SteerRangeDeg, SteerRangeDeg, SteerRangeDeg, SteerRangeDeg], Field(strict=False)] = Field(
         description=f"Steering range [low, high] [deg] of FL, FR, RL, RR; {RANGE_RULE}"
     )

@@ -131,6 +131,32 @@ class ControlLoop:
         except Exception:  # the backend may already be gone; stopping must not raise
             log.exception("backend.stop() failed while stopping the control loop")
 
+    def replace_backend(self, backend: Backend, geometry: RoverGeometry) -> None:
+        """Drive `backend` (started), a rover of `geometry`, from the next start(); only while
+        the loop is stopped (RuntimeError otherwise). The lease, the operator's inputs (mode,
+        policy, limits) and the e-stop latch carry over (a latched e-stop is asserted on the new
+        backend); the controller and the estimator start over for the new rover, and the traces
+        are cleared (a new trace epoch)."""
+        if self._thread is not None:
+            raise RuntimeError("replace_backend needs the control loop stopped (call stop() first)")
+        with self._lock:
+            mode, policy, generation = self._inputs.mode, self._inputs.policy, self._inputs.mode_generation
+        control = self._settings.control
+        epoch = self._estimator.trace_epoch
+        self._backend = backend
+        self._geometry = geometry
+        self._gate.use_backend(backend)
+        self._controller = PhaseController(geometry, mode, control.controller_config(), policy=policy)
+        self._out = self._controller.output()
+        self._mode_generation_seen = generation
+        self._estimator = Estimator(geometry, self._period, self._t0, self._settings.traces.trace_capacity, self._settings.traces.trace_rate_hz)
+        self._estimator.trace_epoch = epoch + 1
+        self._publisher.rebind(geometry, backend.status)
+        self._health = None
+        self._phase = Phase.FAULT
+        self._message = "restarted with a new geometry; waiting for telemetry"
+        self._publish(self._clock())
+
     def add_listener(self, callback: Callable[[], None]) -> None:
         """Call `callback()` from the loop thread after a tick that picked up a new drive request."""
         self._publisher.add_listener(callback)

@@ -56,6 +56,14 @@ class Publisher:
         self._hooks: tuple[TickHook, ...] = ()  # replaced under _lock, never mutated
         self._listeners: list[Callable[[], None]] = []
 
+    def rebind(self, geometry: RoverGeometry, full_status: Callable[[], BackendStatus]) -> None:
+        """Publish for a new rover (the loop is stopped): its steering limits and its backend's
+        status(). Hooks and listeners stay."""
+        with self._lock:
+            self._steer_limits = geometry.steer_limits
+            self._full_status = full_status
+            self._cache_tick = -1  # no state built for the old rover is handed out again
+
     @property
     def ticks(self) -> int:
         """How many times the loop has published."""

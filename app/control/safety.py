@@ -116,6 +116,16 @@ class SafetyGate:
                 except Exception:
                     log.exception("backend.stop() failed after a control error")
 
+    def use_backend(self, backend: Backend) -> None:
+        """Guard `backend` from now on (the loop is stopped: its sends are closed). A latched
+        e-stop is asserted on it at once, so the latch holds on the new backend too."""
+        with self._send_lock:
+            self._backend = backend
+            with self._lock:
+                latched = self.latched
+            if latched:
+                backend.estop()
+
     # ---------------------------------------------------------------- e-stop and arming
     def estop(self, source: str) -> None:
         """Latch here and in the backend (Backend.estop()) on the caller's thread, and expire

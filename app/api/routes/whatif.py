@@ -1,16 +1,19 @@
 """What-if geometry: the admissible ICR regions of an edited rover (kinematics only, nothing
-moves), and restarting the simulated rover with such a geometry."""
+moves), and restarting the simulated rover with such a geometry (app.sim_geometry)."""
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 from fastapi import APIRouter, HTTPException, status
 
-from app.api.deps import Control
+from app.api.deps import Control, Driver, RuntimeDep, port_errors
+from app.api.models import ErrorOut
 from app.api.routes.kinematics import regions_out
-from app.api.whatif_models import WhatIfRegionsIn, WhatIfRegionsOut
-from app.whatif import whatif_geometry
+from app.api.whatif_models import GeometryAppliedOut, GeometryIn, WhatIfRegionsIn, WhatIfRegionsOut
+from app.sim_geometry import GeometryRefused
+from app.whatif import geometry_settings, whatif_geometry
 from kinematics import min_turn_radii, regions
 
 router = APIRouter(prefix="/api", tags=["kinematics"])
@@ -38,3 +41,36 @@ def post_regions(body: WhatIfRegionsIn, control: Control) -> WhatIfRegionsOut:
     except ValueError as error:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(error)) from None
     return WhatIfRegionsOut(**regions_out(shapes).model_dump(), min_turn_radius_m=radii_out(radii))
+
+
+@router.post(
+    "/geometry",
+    response_model=GeometryAppliedOut,
+    responses={
+        409: {
+            "model": ErrorOut,
+            "description": "Not the simulation (the real rover's geometry is never changed), a replay or a "
+            "recording is running, the rover is moving, or another client holds the lease",
+        }
+    },
+    summary="Restart the simulated rover with an edited geometry",
+    description="The simulated rover is rebuilt from this geometry (its URDF generated from it, for the "
+    "simulation and the 3-D scene) and starts stopped at its start pose; mode, limits, the lease and a "
+    "latched e-stop carry over, the traces are cleared. Needs the token and the lease free or yours, and "
+    "the rover stopped. The real rover refuses it (409).",
+)
+async def post_geometry(body: GeometryIn, runtime: RuntimeDep, control: Control, driver: Driver) -> GeometryAppliedOut:
+    try:
+        geometry = whatif_geometry(control.geometry, body.steer_limits_deg, body.lx, body.ly)
+    except ValueError as error:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(error)) from None
+    try:
+        with port_errors():
+            # Blocks while PyBullet loads the new world: off the event loop.
+            await asyncio.to_thread(runtime.apply_geometry, geometry, driver)
+    except GeometryRefused as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from None
+    limits_deg, lx, ly = geometry_settings(geometry)
+    return GeometryAppliedOut(
+        steer_limits_deg=limits_deg, lx=lx, ly=ly, min_turn_radius_m=radii_out(min_turn_radii(geometry))
+    )
