@@ -16,6 +16,7 @@ export const ui = {
   speed: $("speed"), speedOut: $("speed-out"), limitsText: $("limits-text"),
   stickMove: $("stick-move"), knobMove: $("knob-move"), stickYaw: $("stick-yaw"), knobYaw: $("knob-yaw"),
   gamepadText: $("gamepad-text"), modes: $("modes"), modeHelp: $("mode-help"),
+  keysSideways: $("keys-sideways"),
   command: $("ro-command"), twist: $("ro-twist"), truth: $("ro-truth"), odometry: $("ro-odometry"), error: $("ro-error"),
   log: $("log"), frame: $("viser-frame"), focusHint: $("focus-hint"),
   viewPill: $("pill-view"), viewText: $("view-text"),

@@ -9,6 +9,7 @@ import { log } from "./log.js";
 import { send } from "./server.js";
 import { input, readAxes, clearInput } from "./input.js";
 import { renderConnection } from "./status.js";
+import { sidewaysKeysTurn } from "./keys.js";
 
 const SEND_HZ = 20;
 const TAKE_RETRY_MS = 500;       // while held without the lease, ask for it this often
@@ -147,6 +148,7 @@ function renderModes() {
     button.dataset.pending = String(button.dataset.mode === app.pendingMode);
   }
   const current = app.facts.modes.find((m) => m.name === s.mode);
+  setText(ui.keysSideways, current && sidewaysKeysTurn(current.inputs) ? "turn left/right (this mode has no sideways motion)" : "left/right");
   setText(ui.modeHelp, current ? current.label + (current.inputs ? ": uses " + current.inputs.join(", ") : "") +
     (current.description ? ". " + current.description : "") : "");
 }

@@ -3,20 +3,15 @@
 // hidden tab, leaving the page), which must stop. Reads axes in [-1, 1] (body frame: vx
 // forward, vy left, wz counter-clockwise); the drive panel scales them by the server's limits.
 
+import { app } from "./state.js";
 import { ui } from "./dom.js";
 import { log } from "./log.js";
+import { KEYMAP, keyAxes } from "./keys.js";
 
 const DEADZONE = 0.12;           // gamepad stick dead zone (fraction of full travel)
 const DEADMAN_BUTTON = 5;        // RB on the standard gamepad mapping
 const STICK_DEADZONE = 0.05;     // on-screen joystick (fraction of its reach)
 const STICK_MARGIN_PX = 20;      // the knob stays this far inside the pad
-
-// Key code -> [axis, sign]; codes are layout independent (KeyW is W on QWERTY, Z on AZERTY).
-const KEYMAP = {
-  KeyW: ["vx", 1], ArrowUp: ["vx", 1], KeyS: ["vx", -1], ArrowDown: ["vx", -1],
-  KeyA: ["vy", 1], ArrowLeft: ["vy", 1], KeyD: ["vy", -1], ArrowRight: ["vy", -1],
-  KeyQ: ["wz", 1], KeyE: ["wz", -1],
-};
 
 export const input = {
   keys: new Set(),
@@ -26,13 +21,15 @@ export const input = {
   gamepadHeld: false,
 };
 
+// The inputs of the mode the rover runs, as the server lists them (null until both are known).
+export function currentModeInputs() {
+  const name = app.latest ? app.latest.mode : null;
+  const mode = app.facts && name ? app.facts.modes.find((m) => m.name === name) : null;
+  return mode && Array.isArray(mode.inputs) ? mode.inputs : null;
+}
+
 function keyboardAxes() {
-  const axes = { vx: 0, vy: 0, wz: 0 };
-  for (const code of input.keys) {
-    const [axis, sign] = KEYMAP[code];
-    axes[axis] += sign;
-  }
-  return axes;
+  return keyAxes(input.keys, currentModeInputs());
 }
 
 function deadzone(v) {

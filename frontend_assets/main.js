@@ -22,6 +22,7 @@ import { wireStatus } from "./status.js";
 import { buildModeButtons, estop, renderLimits, startDriveLoop, stopDriving, wireDrive } from "./drive.js";
 import { wireRecording } from "./recording.js";
 import { wireReplay } from "./replay.js";
+import { wirePhone } from "./phone.js";
 
 wireInput({ estop, stop: stopDriving });
 wireStatus();
@@ -34,5 +35,6 @@ loadFacts((facts) => {
 connect();
 wireRecording();
 wireReplay();
+wirePhone();
 startDriveLoop();
 window.teleop = { app, input };  // for people debugging in the console, and for the browser tests

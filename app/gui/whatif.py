@@ -166,6 +166,15 @@ class _Tab:
             "Simulation restarted", "The simulated rover now has the edited geometry.", auto_close_seconds=5.0, color="green"
         )
 
+    def renew_overlay(self) -> None:
+        """A new overlay under the rebuilt scene's /regions (removing /regions took the old one)."""
+        with self._lock:
+            try:
+                self.overlay.remove()
+            except Exception:  # already gone with /regions
+                pass
+            self.overlay = WhatIfOverlay(self._client.scene, self._client.atomic)
+
     def remove(self) -> None:
         for handle in (self.folder, self.overlay):
             try:
@@ -234,10 +243,12 @@ class WhatIfPanel:
                 tab.redraw()
 
     def set_geometry(self, geometry: RoverGeometry) -> None:
-        """The rover now has `geometry`: new real radii, and every tab's sliders start from it."""
+        """The rover now has `geometry` (its scene was rebuilt, and /regions with it): new real
+        radii, a new overlay in every tab, and the sliders start from the new rover."""
         self.geometry = geometry
         self.real_radii = min_turn_radii(geometry)
         for tab in self.tabs():
+            tab.renew_overlay()
             tab.load(geometry)
 
     def close(self) -> None:

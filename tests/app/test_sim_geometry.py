@@ -10,6 +10,7 @@ import math
 import pytest
 
 from tests.app.conftest import repeating
+from tests.app.test_scene import SceneMirror
 
 EDITED = {"steer_limits_deg": [[-45.0, 45.0]] * 4, "lx": 0.5, "ly": 0.3}
 ARCHIMEDE = {"steer_limits_deg": [[-92.0, 33.66], [-33.66, 92.0], [-33.66, 92.0], [-92.0, 33.66]], "lx": 0.36, "ly": 0.2215}
@@ -42,6 +43,15 @@ def test_the_edited_rover_replaces_the_simulated_one_and_drives(sim_srv):
         assert min(abs(p[1]) for s in real["segments"] for p in s) == pytest.approx(0.8, abs=1e-9)
         state = sim_srv.wait_state(lambda s: s["phase"] == "idle" and s["truth_pose"] is not None)
         assert all(w["steer_max"] == pytest.approx(math.radians(45.0)) for w in state["wheels"])
+        # The 3-D scene shows the same edited URDF: the left leg at y = ly, FL's steering at x = lx.
+        viewer = SceneMirror(url=sim_srv.ws_url + "viser")
+        try:
+            leg, steer = "/rover/visual/left_leg", "/rover/visual/left_leg/fl_steer_link"
+            viewer.poll(lambda m: leg in m.nodes and steer in m.nodes and m.nodes[steer]["position"], "the rover's links")
+            assert viewer.nodes[leg]["position"][1] == pytest.approx(0.3, abs=1e-6)
+            assert viewer.nodes[steer]["position"][0] == pytest.approx(0.5, abs=1e-6)
+        finally:
+            viewer.close()
         start = state["truth_pose"]["x"]
         with repeating(lambda: http.post("api/command", json={"vx": 0.2}), 0.1):
             moved = sim_srv.wait_state(lambda s: s["truth_pose"]["x"] > start + 0.1)
