@@ -26,7 +26,7 @@ WHATIF_ROOT = "/regions/whatif"
 #: The edited mode's set (fill and outline), and the edited S+ outline (RGB 0-255).
 WHATIF_COLOUR = (225, 40, 150)
 WHATIF_SPLUS_COLOUR = (245, 170, 0)
-WHATIF_OPACITY = 0.3
+WHATIF_OPACITY = 0.22
 WHATIF_LINE_THICKNESS = 0.02
 WHATIF_SPLUS_THICKNESS = 0.012
 #: The edited headings' fan sits just outside the real one (style.HEADING_FAN_RADII) [m].
