@@ -34,7 +34,6 @@ from .analysis_worker import AnalysisWorker
 from .control import ControlLoop
 from .gui import RoverGui
 from .gui.whatif import WhatIfPanel
-from .gui.narrow import minimize_panel_on_narrow_tabs
 from .port import ControlPort
 from .replay import Replay, ReplayPort, ReplayReadOnly
 from .scene import RoverScene
@@ -163,7 +162,6 @@ class Runtime:
                 max_yaw_rate=self.settings.control.max_yaw_rate,
             )
             self.scene = RoverScene(self.viser, self.geometry, urdf_path(self.settings.rover.wheel_set), self.port)
-            minimize_panel_on_narrow_tabs(self.viser)
             sim = self.settings.rover.backend == "sim"
             self.whatif = WhatIfPanel(self.viser, self.port, self.geometry, apply=self.apply_geometry if sim else None)
             self._scene_thread = threading.Thread(target=self._scene_loop, name="viser-scene", daemon=True)
