@@ -23,6 +23,7 @@ import { buildModeButtons, estop, renderLimits, startDriveLoop, stopDriving, wir
 import { wireRecording } from "./recording.js";
 import { wireReplay } from "./replay.js";
 import { wireCalibrate } from "./calibrate.js";
+import { wirePhone } from "./phone.js";
 
 wireInput({ estop, stop: stopDriving });
 wireStatus();
@@ -36,5 +37,6 @@ connect();
 wireRecording();
 wireReplay();
 wireCalibrate();
+wirePhone();
 startDriveLoop();
 window.teleop = { app, input };  // for people debugging in the console, and for the browser tests

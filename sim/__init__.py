@@ -15,8 +15,12 @@ Importing `sim` loads nothing heavy; `make_backend` and the submodules import Py
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from description.terrain import make_terrain
+
+if TYPE_CHECKING:
+    from kinematics import RoverGeometry
 
 __all__ = ["make_backend"]
 
@@ -32,6 +36,8 @@ def make_backend(
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
     realtime: bool = True,
     command_timeout: float = 0.5,
+    geometry: RoverGeometry | None = None,
+    urdf: str | None = None,
 ):
     """A SimBackend from plain settings (for the app's settings and CLI flags).
 
@@ -39,6 +45,7 @@ def make_backend(
     "heightfield" (seeded with `seed`). soil: "hard", "A", "B", "tephra", "eac1a", or a
     sim.soils.Soil (sim.soil_file.load_soil_file reads one from a soil file). wheel_set:
     "low_grousers" | "high_grousers" | None (the setup's). start_pose: (x [m], y [m], yaw [rad]).
+    geometry, urdf: an edited rover and the URDF generated for it (see sim.world.SimConfig).
     Call .start() on the result, .close() at the end.
     """
     from sim.backend import SimBackend
@@ -52,5 +59,7 @@ def make_backend(
         wheel_set=wheel_set,
         start_pose=start_pose,
         soil_seed=seed,
+        geometry=geometry,
+        urdf=urdf,
     )
     return SimBackend(config, realtime=realtime, command_timeout=command_timeout)

@@ -1,7 +1,8 @@
 """API routers, one module per concern; each router carries its own prefix and tags."""
 
-from . import description, drive, estop, health, kinematics, state, teleop
+from . import description, drive, estop, health, kinematics, state, teleop, whatif
 
 ROUTERS = (
-    health.router, state.router, drive.router, estop.router, kinematics.router, teleop.router, description.router,
+    health.router, state.router, drive.router, estop.router, kinematics.router, whatif.router, teleop.router,
+    description.router,
 )
