@@ -18,8 +18,8 @@ import viser
 
 from kinematics import RoverGeometry, regions
 
-from .geometry import REGION_EXTENT, annular_sector, lift, triangulate_polygon
-from .style import LIFT_LINES, LIFT_REGIONS
+from description.drawing import REGION_EXTENT, annular_sector, lift, triangulate_polygon
+from description.style import LIFT_LINES, LIFT_REGIONS
 
 #: The overlay's node: below /regions, so it follows the rover ground plane.
 WHATIF_ROOT = "/regions/whatif"
