@@ -1,12 +1,15 @@
 """The one solve pipeline, row by row: mode test, projection, inverse kinematics, desaturation.
 
-`solve` runs every command, a single (3,) twist or an (N, 3) batch, through `solve_rows`.
-The code is plain Python over floats; numba compiles it (``cache=True``: the first call after
+`solve` runs every command, a single (3,) twist or an (N, 3) batch, through one loop,
+`_solve_range`: a batch enters by `solve_rows`, a single command by `solve_one` (scalars in,
+so the call skips numpy's array conversion). Results go into one field-major float64 buffer
+per call (`FIELDS`); `field` reads a field out of it. The code is plain Python over floats; numba compiles it (``cache=True``: the first call after
 an install compiles for a few seconds, later processes load the machine code from the on-disk
 cache). Without numba the same functions run as Python, correct but slower.
 
 A mode set is packed once into one float64 vector (`pack`) so a call passes one array, not
-twenty: the dispatcher's cost per argument is what a single call pays most.
+twenty: the dispatcher's cost per argument is what a single call pays most, so a single
+call passes two arrays (the vector and its buffer) and scalars.
 """
 
 from __future__ import annotations
@@ -130,28 +133,24 @@ def _heading_ok(t, vx, vy):
 
 
 @_jit
-def _evaluate(t, vx, vy, wz, known_admissible, icr):
-    """(admissible, region) of a twist; icr[0:2] receives its ICR (NaN if none). A zero twist
-    is admissible with region NONE; a translation is tested on the mode's heading bands."""
+def _evaluate(t, vx, vy, wz, known_admissible):
+    """(admissible, region, icr x, icr y) of a twist, the ICR NaN if none. A zero twist is
+    admissible with region NONE; a translation is tested on the mode's heading bands."""
     if abs(wz) > ZERO_YAW_RATE:
         x = -vy / wz
         y = vx / wz
-        icr[0] = x
-        icr[1] = y
         code = _region_of_point(t, x, y, known_admissible)
         if int(t[_PIECES_N]) == 0:
-            return False, code
+            return False, code, x, y
         if t[_ORIGIN_ONLY] != 0.0:
-            return _below(x, y, POINT_TOLERANCE), code
+            return _below(x, y, POINT_TOLERANCE), code, x, y
         inside = t[_ALLOWED + code] != 0.0
         if t[_HAS_LINE] != 0.0:
             inside = inside and abs(x - t[_LINE_X]) <= POINT_TOLERANCE
-        return inside, code
-    icr[0] = math.nan
-    icr[1] = math.nan
+        return inside, code, x, y
     if _below(vx, vy, ZERO_LINEAR_SPEED):
-        return True, _NONE
-    return _heading_ok(t, vx, vy), _translation_region(vx, vy)
+        return True, _NONE, math.nan, math.nan
+    return _heading_ok(t, vx, vy), _translation_region(vx, vy), math.nan, math.nan
 
 
 @_jit
@@ -185,7 +184,7 @@ def _nearest_velocity(t, vx, vy):
 def _nearest_point(t, x, y, wz, scratch):
     """Nearest point of the mode's finite set to (x, y) (policy "paper", see projection): the
     clamped foot on each boundary piece; ties (TIE_TOLERANCE) go to forward motion, then to
-    the ICR ahead, then to the first piece. scratch: (K,) work space."""
+    the ICR ahead, then to the first piece. scratch: work space, K floats."""
     count = int(t[_PIECES_N])
     nearest = math.inf
     for k in range(count):
@@ -255,24 +254,70 @@ def _project_twist(t, vx, vy, wz):
     return factor * bx, factor * by, factor * bz / scale_l
 
 
-@_jit
-def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_icr, out_steer, out_speed,
-               out_admissible, out_scale, out_region):
-    """Solve every row of twist (N, 3) [m/s, m/s, rad/s] into the out_* arrays (N rows each).
+#: The solved fields of one command, in the order and widths they take in an output buffer.
+#: A buffer for N rows is field-major: each field's N rows are one C-ordered (N, width) block
+#: (width 1: an (N,) block), so every field is a plain view of the buffer. admissible and
+#: region are stored as 0.0/1.0 and as the Region code; `field` converts them.
+FIELDS = (("twist", 3), ("icr_commanded", 2), ("icr", 2), ("steer", 4), ("wheel_speed", 4),
+          ("admissible", 1), ("scale", 1), ("region", 1))
+#: Floats one row takes in a buffer.
+ROW_FLOATS = sum(width for _, width in FIELDS)
+#: Offset of each field's block, in units of rows (a block starts at offset * N).
+_OFFSET = {name: sum(width for _, width in FIELDS[:index]) for index, (name, _) in enumerate(FIELDS)}
+_WIDTH = dict(FIELDS)
+_TW, _ICRC, _ICR, _ST, _SP, _AD, _SC, _RE = (_OFFSET[name] for name, _ in FIELDS)
+#: A single call's buffer: one row, the command and the four present steering angles it was
+#: given, then work space for one float per boundary piece of the mode set (single_floats).
+SINGLE_HEAD = ROW_FLOATS + 7
+#: solve_one's status codes.
+OK, BAD_TWIST, BAD_STEER = 0, 1, 2
 
-    t: pack(mode set). steer_now: (N, 4) or (1, 4) present steering [rad], the one row then
-    serving every command. policy: POLICY_CODES value. The steps and tolerances are those
-    described in solve.solve.
+
+def single_floats(t: np.ndarray) -> int:
+    """Length of solve_one's buffer for the packed mode set t."""
+    return SINGLE_HEAD + int(t[_PIECES_N])
+
+
+def field(buffer: np.ndarray, rows: int, name: str) -> np.ndarray:
+    """Field `name` of a buffer of `rows` solved rows: a view ((N, width), or (N,) for width
+    1), except admissible (a new bool array) and region (a new int64 array)."""
+    width = _WIDTH[name]
+    start = _OFFSET[name] * rows
+    block = buffer[start:start + width * rows]
+    if name == "admissible":
+        return block != 0.0
+    if name == "region":
+        return block.astype(np.int64)
+    return block if width == 1 else block.reshape(rows, width)
+
+
+@_jit
+def _views(out, n):
+    """The eight fields of a field-major buffer of n rows, as views (layout FIELDS)."""
+    return (out[_TW * n:_ICRC * n].reshape((n, 3)), out[_ICRC * n:_ICR * n].reshape((n, 2)),
+            out[_ICR * n:_ST * n].reshape((n, 2)), out[_ST * n:_SP * n].reshape((n, 4)),
+            out[_SP * n:_AD * n].reshape((n, 4)), out[_AD * n:_SC * n], out[_SC * n:_RE * n],
+            out[_RE * n:ROW_FLOATS * n])
+
+
+@_jit
+def _solve_range(t, twist, steer_now, policy, first, stop, out, n, scratch):
+    """Solve rows first..stop-1 of twist (N, 3) [m/s, m/s, rad/s] into out, a field-major buffer of
+    n rows (layout FIELDS). steer_now: (N, 4) or (1, 4) present steering [rad], the one row
+    then serving every command. policy: POLICY_CODES value. scratch: work space for one float
+    per boundary piece. The steps and tolerances are those described in solve.solve.
+
+    The one loop both entry points run (a per-row function call costs more here than the
+    row's arithmetic).
     """
+    out_twist, out_icr_commanded, out_icr, out_steer, out_speed, out_admissible, out_scale, out_region = _views(out, n)
     one_steer = steer_now.shape[0] == 1
-    icr = np.empty(2)
-    scratch = np.empty(int(t[_PIECES_N]))
-    for row in range(twist.shape[0]):
+    for row in range(first, stop):
         vx, vy, wz = twist[row, 0], twist[row, 1], twist[row, 2]
         srow = 0 if one_steer else row
-        feasible, region = _evaluate(t, vx, vy, wz, False, icr)
-        out_icr_commanded[row, 0] = icr[0]
-        out_icr_commanded[row, 1] = icr[1]
+        feasible, region, cx, cy = _evaluate(t, vx, vy, wz, False)
+        out_icr_commanded[row, 0] = cx
+        out_icr_commanded[row, 1] = cy
         is_turning = abs(wz) > ZERO_YAW_RATE
         is_zero = not is_turning and _below(vx, vy, ZERO_LINEAR_SPEED)
         if is_zero:
@@ -285,10 +330,10 @@ def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_ic
                 vx, vy = _nearest_velocity(t, vx, vy)
                 wz = 0.0
             else:
-                qx, qy = _nearest_point(t, out_icr_commanded[row, 0], out_icr_commanded[row, 1], wz, scratch)
+                qx, qy = _nearest_point(t, cx, cy, wz, scratch)
                 vx, vy = wz * qy, -wz * qx
-            region = _evaluate(t, vx, vy, wz, True, icr)[1]
-        out_admissible[row] = feasible
+            region = _evaluate(t, vx, vy, wz, True)[1]
+        out_admissible[row] = 1.0 if feasible else 0.0
         out_region[row] = region
 
         # Inverse kinematics: each wheel along its contact-point velocity, inside its range.
@@ -350,31 +395,68 @@ def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_ic
         out_twist[row, 2] = wz
 
 
+@_jit
+def solve_rows(t, twist, steer_now, policy, lo, hi, out):
+    """Solve rows lo..hi-1 of twist (N, 3) [m/s, m/s, rad/s] into out, a field-major buffer
+    of N rows (ROW_FLOATS * N floats, layout FIELDS).
+
+    t: pack(mode set). steer_now: (N, 4) or (1, 4) present steering [rad], the one row then
+    serving every command. policy: POLICY_CODES value.
+    """
+    _solve_range(t, twist, steer_now, policy, lo, hi, out, twist.shape[0], np.empty(int(t[_PIECES_N])))
+
+
+@_jit
+def solve_one(t, vx, vy, wz, s0, s1, s2, s3, policy, out):
+    """One command [m/s, m/s, rad/s] with present steering s0..s3 [rad] into out, a buffer of
+    single_floats(t) floats: the solved row (layout FIELDS), the command and steering as
+    given, work space. Scalars and one buffer: every array argument costs a single call more
+    than its solving does. Returns OK, or BAD_TWIST / BAD_STEER (a NaN or inf; out is then
+    unspecified) for the caller to name."""
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        return BAD_TWIST
+    if not (math.isfinite(s0) and math.isfinite(s1) and math.isfinite(s2) and math.isfinite(s3)):
+        return BAD_STEER
+    out[ROW_FLOATS] = vx
+    out[ROW_FLOATS + 1] = vy
+    out[ROW_FLOATS + 2] = wz
+    out[ROW_FLOATS + 3] = s0
+    out[ROW_FLOATS + 4] = s1
+    out[ROW_FLOATS + 5] = s2
+    out[ROW_FLOATS + 6] = s3
+    twist = out[ROW_FLOATS:ROW_FLOATS + 3].reshape((1, 3))
+    steer_now = out[ROW_FLOATS + 3:SINGLE_HEAD].reshape((1, 4))
+    _solve_range(t, twist, steer_now, policy, 0, 1, out, 1, out[SINGLE_HEAD:])
+    return OK
+
+
 def _lock_path() -> str:
     return os.path.join(tempfile.gettempdir(), f"archimede-kinematics-numba-{os.getuid() if hasattr(os, 'getuid') else 0}.lock")
 
 
 def warmed_up():
-    """solve_rows, compiled or loaded from numba's on-disk cache.
+    """(solve_rows, solve_one), compiled or loaded from numba's on-disk cache.
 
     The first process compiles (seconds) under an exclusive file lock; processes starting at
     the same time (parallel test workers) wait for it and then load its cache instead of each
     compiling too.
     """
     if numba is None:
-        return solve_rows
-    rows = np.zeros((1, 3))
-    args = (np.zeros(_PIECES), rows, np.zeros((1, 4)), 0, np.empty((1, 3)), np.empty((1, 2)), np.empty((1, 2)),
-            np.empty((1, 4)), np.empty((1, 4)), np.empty(1, dtype=bool), np.empty(1), np.empty(1, dtype=np.int64))
+        return solve_rows, solve_one
+
+    def warm() -> None:
+        solve_rows(np.zeros(_PIECES), np.zeros((1, 3)), np.zeros((1, 4)), 0, 0, 1, np.empty(ROW_FLOATS))
+        solve_one(np.zeros(_PIECES), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.empty(SINGLE_HEAD))
+
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX: compile without the lock
-        solve_rows(*args)
-        return solve_rows
+        warm()
+        return solve_rows, solve_one
     with open(_lock_path(), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            solve_rows(*args)
+            warm()
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
-    return solve_rows
+    return solve_rows, solve_one

@@ -32,6 +32,10 @@ class Solution:
     admissible: (N,) the command was feasible in the mode as given (zero counts as feasible).
     scale: (N,) the desaturation factor in (0, 1].
     region: (N,) Region code of the achieved motion.
+
+    A result of `solve` holds the kernel's one output buffer and makes each array field (a
+    view into it, or for admissible and region a converted copy) on its first read: most
+    callers read two or three fields, and making all eight costs more than a single solve.
     """
 
     mode: str
@@ -48,6 +52,17 @@ class Solution:
     def __len__(self) -> int:
         return self.twist.shape[0]
 
+    def __getattr__(self, name: str):
+        # Called only for a name the instance does not hold yet: an array field of a solve()
+        # result, made from the buffer once and then kept like any other field.
+        state = self.__dict__
+        buffer = state.get("_buffer")
+        if buffer is None or name not in _ARRAY_FIELDS:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = kernel.field(buffer, state.get("_rows", 1), name)
+        state[name] = value
+        return value
+
     def row(self, index: int) -> "Solution":
         """One row as a batch of one."""
         pick = slice(index, index + 1)
@@ -62,6 +77,22 @@ class Solution:
             scale=self.scale[pick],
             region=self.region[pick],
         )
+
+
+_ARRAY_FIELDS = frozenset(name for name, _ in kernel.FIELDS)
+
+
+def _solution(mode: str, policy: str, buffer: np.ndarray, rows: int = 1) -> Solution:
+    """The Solution of a kernel output buffer of `rows` rows. The frozen dataclass's __init__
+    would take all eight arrays; the fields come from the buffer when read instead."""
+    solution = object.__new__(Solution)
+    state = solution.__dict__
+    state["mode"] = mode
+    state["policy"] = policy
+    state["_buffer"] = buffer
+    if rows != 1:
+        state["_rows"] = rows
+    return solution
 
 
 def _one_twist(twist) -> np.ndarray | None:
@@ -152,46 +183,81 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     command and for a wheel whose contact point is still (ICR on the wheel); zeros if None.
     policy: "paper" (nearest ICR, wz kept) or "twist" (nearest twist).
 
-    One pipeline for a single twist and a batch: kernel.solve_rows, compiled by numba.
+    One pipeline for a single twist and a batch: kernel._solve_row, compiled by numba.
 
     Edge cases: zero command -> zero speeds, steering held; ICR at infinity -> translation with
     the heading limited to the mode's bands; ICR on a wheel -> that wheel keeps its angle;
     saturation -> one common factor on all four speeds and the twist.
     Raises ValueError for an unknown mode or policy, a wrong shape, NaN or inf.
     """
-    drive_mode = get_mode(mode)
-    check_policy(policy)
-    geometry = geometry if geometry is not None else default_geometry()
+    # The single command with arguments seen before takes the short way: no re-validation, a
+    # few scalars and one buffer to the kernel. Anything else, or a NaN it finds, goes the
+    # general way below, which validates everything and names what is wrong.
+    try:
+        table, code, name, size = _PREPARED[mode, geometry, policy]
+    except (KeyError, TypeError):
+        table = None
+    if table is not None:
+        if type(twist) is np.ndarray and (twist.dtype is _FLOAT or twist.dtype == _FLOAT) and twist.shape == (3,):
+            vx, vy, wz = twist.tolist()
+        else:
+            vx, vy, wz = _plain_three(twist)
+        if vx is not None:
+            if current_steer is None:
+                s0 = s1 = s2 = s3 = 0.0
+            elif (type(current_steer) is np.ndarray and (current_steer.dtype is _FLOAT or current_steer.dtype == _FLOAT)
+                  and current_steer.shape == (4,)):
+                s0, s1, s2, s3 = current_steer.tolist()
+            else:
+                s0 = None
+            if s0 is not None:
+                buffer = np.empty(size)
+                if _ONE(table, vx, vy, wz, s0, s1, s2, s3, code, buffer) == kernel.OK:
+                    return _solution(name, policy, buffer)
+    table, code, name, _ = _prepare(mode, geometry, policy)
     command = _as_twists(twist)
     rows = command.shape[0]
     steer_now = _as_steer(current_steer, rows)
-    table = _packed(drive_mode.name, geometry)
-    twist_out = np.empty((rows, 3))
-    icr_commanded = np.empty((rows, 2))
-    icr = np.empty((rows, 2))
-    steer = np.empty((rows, 4))
-    wheel_speed = np.empty((rows, 4))
-    feasible = np.empty(rows, dtype=bool)
-    scale = np.empty(rows)
-    region = np.empty(rows, dtype=np.int64)
-    _run_kernel(table, command, steer_now, POLICY_CODES[policy],
-                (twist_out, icr_commanded, icr, steer, wheel_speed, feasible, scale, region))
-    # The frozen dataclass's __init__ (one object.__setattr__ per field) costs more than the
-    # kernel on a single call; filling __dict__ builds the same object.
-    solution = object.__new__(Solution)
-    solution.__dict__.update(
-        mode=drive_mode.name,
-        policy=policy,
-        twist=twist_out,
-        icr_commanded=icr_commanded,
-        icr=icr,
-        steer=steer,
-        wheel_speed=wheel_speed,
-        admissible=feasible,
-        scale=scale,
-        region=region,
-    )
-    return solution
+    buffer = np.empty(kernel.ROW_FLOATS * rows)
+    _run_kernel(table, command, steer_now, code, buffer)
+    return _solution(name, policy, buffer, rows)
+
+
+_FLOAT = np.dtype(np.float64)
+_NOT_THREE = (None, None, None)
+
+
+def _plain_three(twist) -> tuple:
+    """A list or tuple of three plain numbers as floats (an int would be another type to the
+    kernel, a compile of its own); (None, None, None) otherwise."""
+    if type(twist) in (list, tuple) and len(twist) == 3:
+        vx, vy, wz = twist
+        if type(vx) in _PLAIN and type(vy) in _PLAIN and type(wz) in _PLAIN:
+            return float(vx), float(vy), float(wz)
+    return _NOT_THREE
+
+
+#: (mode, geometry, policy) as a caller passed them -> (packed table, policy code, mode name,
+#: single-call buffer length),
+#: for arguments that passed validation; cleared when it grows past _PREPARED_MAX.
+_PREPARED: dict = {}
+_PREPARED_MAX = 64
+
+
+def _prepare(mode, geometry: RoverGeometry | None, policy: str) -> tuple[np.ndarray, int, str, int]:
+    """Validate mode and policy (ValueError naming them) and pack the mode set once."""
+    drive_mode = get_mode(mode)
+    check_policy(policy)
+    table = _packed(drive_mode.name, geometry if geometry is not None else default_geometry())
+    prepared = (table, POLICY_CODES[policy], drive_mode.name, kernel.single_floats(table))
+    _warm()
+    try:
+        if len(_PREPARED) >= _PREPARED_MAX:
+            _PREPARED.clear()
+        _PREPARED[mode, geometry, policy] = prepared
+    except TypeError:  # an unhashable mode object: it always takes this way
+        pass
+    return prepared
 
 
 #: A batch of at least this many rows is split into one slice per core, solved on threads at
@@ -217,24 +283,18 @@ def _pool() -> concurrent.futures.ThreadPoolExecutor:
 
 
 def _run_kernel(table: np.ndarray, command: np.ndarray, steer_now: np.ndarray, policy_code: int,
-                outputs: tuple[np.ndarray, ...]) -> None:
-    """kernel.solve_rows over all rows; large batches in row slices on threads (same results:
-    every row is solved on its own). Row slices of C-contiguous arrays are C-contiguous, so no
-    slice needs a compile of its own."""
-    solve_rows = _kernel()
+                buffer: np.ndarray) -> None:
+    """kernel.solve_rows over all rows into buffer; large batches in row ranges on threads
+    (same results: every row is solved on its own, into its own places in the buffer)."""
     rows = command.shape[0]
     threads = _threads() if kernel.COMPILED and rows >= PARALLEL_ROWS else 1
     if threads == 1:
-        solve_rows(table, command, steer_now, policy_code, *outputs)
+        _ROWS(table, command, steer_now, policy_code, 0, rows, buffer)
         return
-    one_steer = steer_now.shape[0] == 1
-    bounds = np.linspace(0, rows, threads + 1).astype(int)
-
-    def part(lo: int, hi: int) -> None:
-        steer_part = steer_now if one_steer else steer_now[lo:hi]
-        solve_rows(table, command[lo:hi], steer_part, policy_code, *(out[lo:hi] for out in outputs))
-
-    for done in [_pool().submit(part, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]:
+    bounds = np.linspace(0, rows, threads + 1).astype(int).tolist()
+    parts = [_pool().submit(_ROWS, table, command, steer_now, policy_code, lo, hi, buffer)
+             for lo, hi in zip(bounds[:-1], bounds[1:])]
+    for done in parts:
         done.result()
 
 
@@ -243,15 +303,14 @@ def _packed(mode: str, geometry: RoverGeometry) -> np.ndarray:
     return kernel.pack(mode_set(mode, geometry))
 
 
-_KERNEL = None
+_ROWS = _ONE = None  # kernel.solve_rows and kernel.solve_one once compiled or loaded
 
 
-def _kernel():
-    """kernel.solve_rows, compiled (or loaded from numba's cache) on the first call."""
-    global _KERNEL
-    if _KERNEL is None:
-        _KERNEL = kernel.warmed_up()
-    return _KERNEL
+def _warm() -> None:
+    """Compile the kernel, or load it from numba's cache, on the first call that needs it."""
+    global _ROWS, _ONE
+    if _ONE is None:
+        _ROWS, _ONE = kernel.warmed_up()
 
 
 def admissible(mode, icr_points, geometry: RoverGeometry | None = None) -> np.ndarray:
