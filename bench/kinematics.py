@@ -8,7 +8,8 @@ The batched figures are also measured in --compare-mode (outer_ackermann by defa
 
 The baseline is WPILib's SwerveDrive4Kinematics.toSwerveModuleStates (robotpy-wpimath, C++,
 the `bench` extra), built with the same wheel positions and timed in the same process,
-interleaved with ours: `wpilib_call_us` on a prebuilt ChassisSpeeds, `wpilib_call_with_speeds_us`
+interleaved with ours, each side taking its next input from a list built before timing (ours
+(3,) float arrays): `wpilib_call_us` on a prebuilt ChassisSpeeds, `wpilib_call_with_speeds_us`
 building the ChassisSpeeds from the three floats as our call takes them. `single_vs_wpilib` is
 our single call over WPILib's (target <= 1); `batched_vs_wpilib_N...` our batched rate over
 WPILib's per-call rate (target >= 7). Without robotpy-wpimath these keys are absent and the
@@ -73,6 +74,7 @@ def measure(mode: str = "general_ackermann", policy: str = "paper", seed: int = 
     single = rng.normal(size=(64, 3)) * sigma
     solve(mode, single[0], policy=policy)  # compiles, or loads numba's cache, outside the timing
     rows = iter(range(10**9))
+    commands = list(single)  # (3,) arrays made before timing, as WPILib's ChassisSpeeds are
     wpilib = wpilib_kinematics()
     ours_times, wpilib_times, wpilib_speeds_times = [], [], []
     if wpilib is None:
@@ -82,7 +84,7 @@ def measure(mode: str = "general_ackermann", policy: str = "paper", seed: int = 
         speeds = [chassis_speeds(*row) for row in single.tolist()]
         floats = single.tolist()
     for _ in range(REPEAT):  # interleaved, so a burst of load hits both sides alike
-        ours_times.append(_median(lambda: solve(mode, single[next(rows) % 64], policy=policy), number=2000, repeat=1))
+        ours_times.append(_median(lambda: solve(mode, commands[next(rows) % 64], policy=policy), number=2000, repeat=1))
         if wpilib is not None:
             wpilib_times.append(_median(lambda: kinematics.toSwerveModuleStates(speeds[next(rows) % 64]), 20000, 1))
             wpilib_speeds_times.append(

@@ -181,10 +181,10 @@ def _nearest_velocity(t, vx, vy):
 
 
 @_jit
-def _nearest_point(t, x, y, wz, scratch):
+def _nearest_point(t, x, y, wz, scratch, at):
     """Nearest point of the mode's finite set to (x, y) (policy "paper", see projection): the
     clamped foot on each boundary piece; ties (TIE_TOLERANCE) go to forward motion, then to
-    the ICR ahead, then to the first piece. scratch: work space, K floats."""
+    the ICR ahead, then to the first piece. scratch[at:at + K]: work space."""
     count = int(t[_PIECES_N])
     nearest = math.inf
     for k in range(count):
@@ -193,12 +193,12 @@ def _nearest_point(t, x, y, wz, scratch):
         ex = x - (t[j] + along * t[j + 2])
         ey = y - (t[j + 1] + along * t[j + 3])
         distance2 = ex * ex + ey * ey
-        scratch[k] = distance2
+        scratch[at + k] = distance2
         nearest = min(nearest, distance2)
     limit = nearest + TIE_TOLERANCE * (1.0 + x * x + y * y)
     best_key, best_x, best_y = -1, x, y
     for k in range(count):
-        if scratch[k] <= limit:  # the nearest, and pieces tied with it: rebuild their feet
+        if scratch[at + k] <= limit:  # the nearest, and pieces tied with it: rebuild their feet
             j = _PIECES + 5 * k
             along = min(max((x - t[j]) * t[j + 2] + (y - t[j + 1]) * t[j + 3], 0.0), t[j + 4])
             fx = t[j] + along * t[j + 2]
@@ -292,32 +292,27 @@ def field(buffer: np.ndarray, rows: int, name: str) -> np.ndarray:
 
 
 @_jit
-def _views(out, n):
-    """The eight fields of a field-major buffer of n rows, as views (layout FIELDS)."""
-    return (out[_TW * n:_ICRC * n].reshape((n, 3)), out[_ICRC * n:_ICR * n].reshape((n, 2)),
-            out[_ICR * n:_ST * n].reshape((n, 2)), out[_ST * n:_SP * n].reshape((n, 4)),
-            out[_SP * n:_AD * n].reshape((n, 4)), out[_AD * n:_SC * n], out[_SC * n:_RE * n],
-            out[_RE * n:ROW_FLOATS * n])
+def _solve_range(t, twist, twist_at, steer_now, steer_at, steer_stride, policy, first, stop, out, n, scratch,
+                 scratch_at):
+    """Solve rows first..stop-1 into out, a field-major buffer of n rows (layout FIELDS).
 
+    Row r's command [vx m/s, vy m/s, wz rad/s] is twist[twist_at + 3 r:][:3], its present
+    steering [rad] steer_now[steer_at + steer_stride r:][:4] (stride 0: one row of angles
+    serves every command). policy: POLICY_CODES value. scratch[scratch_at:]: work space for one
+    float per boundary piece. The steps and tolerances are those described in solve.solve.
 
-@_jit
-def _solve_range(t, twist, steer_now, policy, first, stop, out, n, scratch):
-    """Solve rows first..stop-1 of twist (N, 3) [m/s, m/s, rad/s] into out, a field-major buffer of
-    n rows (layout FIELDS). steer_now: (N, 4) or (1, 4) present steering [rad], the one row
-    then serving every command. policy: POLICY_CODES value. scratch: work space for one float
-    per boundary piece. The steps and tolerances are those described in solve.solve.
-
-    The one loop both entry points run (a per-row function call costs more here than the
-    row's arithmetic).
+    The one loop both entry points run. Everything is flat indices into the arrays given:
+    a view made in compiled code costs a single call more than its arithmetic, as does a
+    call per row.
     """
-    out_twist, out_icr_commanded, out_icr, out_steer, out_speed, out_admissible, out_scale, out_region = _views(out, n)
-    one_steer = steer_now.shape[0] == 1
     for row in range(first, stop):
-        vx, vy, wz = twist[row, 0], twist[row, 1], twist[row, 2]
-        srow = 0 if one_steer else row
+        vx = twist[twist_at + 3 * row]
+        vy = twist[twist_at + 3 * row + 1]
+        wz = twist[twist_at + 3 * row + 2]
+        held = steer_at + steer_stride * row
         feasible, region, cx, cy = _evaluate(t, vx, vy, wz, False)
-        out_icr_commanded[row, 0] = cx
-        out_icr_commanded[row, 1] = cy
+        out[_ICRC * n + 2 * row] = cx
+        out[_ICRC * n + 2 * row + 1] = cy
         is_turning = abs(wz) > ZERO_YAW_RATE
         is_zero = not is_turning and _below(vx, vy, ZERO_LINEAR_SPEED)
         if is_zero:
@@ -330,11 +325,13 @@ def _solve_range(t, twist, steer_now, policy, first, stop, out, n, scratch):
                 vx, vy = _nearest_velocity(t, vx, vy)
                 wz = 0.0
             else:
-                qx, qy = _nearest_point(t, cx, cy, wz, scratch)
+                qx, qy = _nearest_point(t, cx, cy, wz, scratch, scratch_at)
                 vx, vy = wz * qy, -wz * qx
             region = _evaluate(t, vx, vy, wz, True)[1]
-        out_admissible[row] = 1.0 if feasible else 0.0
-        out_region[row] = region
+        out[_AD * n + row] = 1.0 if feasible else 0.0
+        out[_RE * n + row] = region
+        steer_out = _ST * n + 4 * row
+        speed_out = _SP * n + 4 * row
 
         # Inverse kinematics: each wheel along its contact-point velocity, inside its range.
         peak = 0.0
@@ -345,8 +342,8 @@ def _solve_range(t, twist, steer_now, policy, first, stop, out, n, scratch):
             wvy = vy + wz * t[_WHEELS + 2 * i]
             if abs(wvx) < WHEEL_STILL_SPEED and abs(wvy) < WHEEL_STILL_SPEED and math.hypot(wvx, wvy) < WHEEL_STILL_SPEED:
                 # a still wheel keeps its angle (hypot decides, as before, at the threshold)
-                out_steer[row, i] = min(max(steer_now[srow, i], lo), hi)
-                out_speed[row, i] = 0.0
+                out[steer_out + i] = min(max(steer_now[held + i], lo), hi)
+                out[speed_out + i] = 0.0
                 continue
             # (angle - lo) mod 2 pi with one wrap: angle in [-pi, pi] and lo in (-pi, 0] (the
             # geometry's rule), so this is np.mod's result without its cost.
@@ -364,35 +361,35 @@ def _solve_range(t, twist, steer_now, policy, first, stop, out, n, scratch):
                     forwards = not forwards
                 else:
                     offset = span
-            out_steer[row, i] = min(max(lo + offset, lo), hi)
+            out[steer_out + i] = min(max(lo + offset, lo), hi)
             magnitude = _norm(wvx, wvy)
             speed = (magnitude if forwards else -magnitude) / t[_RADIUS]
-            out_speed[row, i] = speed
+            out[speed_out + i] = speed
             peak = max(peak, abs(speed))
 
         # Desaturation: one factor on the four speeds and the twist.
         scale = t[_CAP] / peak if peak > t[_CAP] else 1.0
         if scale != 1.0:
             for i in range(4):
-                out_speed[row, i] *= scale
+                out[speed_out + i] *= scale
             vx, vy, wz = vx * scale, vy * scale, wz * scale
-        out_scale[row] = scale
+        out[_SC * n + row] = scale
         if abs(wz) > ZERO_YAW_RATE:
-            out_icr[row, 0] = -vy / wz
-            out_icr[row, 1] = vx / wz
+            out[_ICR * n + 2 * row] = -vy / wz
+            out[_ICR * n + 2 * row + 1] = vx / wz
         else:
-            out_icr[row, 0] = math.nan
-            out_icr[row, 1] = math.nan
+            out[_ICR * n + 2 * row] = math.nan
+            out[_ICR * n + 2 * row + 1] = math.nan
             if _below(vx, vy, ZERO_LINEAR_SPEED):
                 # What projection or desaturation left under the zero thresholds is a zero
                 # command: steering held, nothing rolls (rolling at held angles realises nothing).
                 vx, vy, wz = 0.0, 0.0, 0.0
                 for i in range(4):
-                    out_steer[row, i] = min(max(steer_now[srow, i], t[_LOW + i]), t[_HIGH + i])
-                    out_speed[row, i] = 0.0
-        out_twist[row, 0] = vx
-        out_twist[row, 1] = vy
-        out_twist[row, 2] = wz
+                    out[steer_out + i] = min(max(steer_now[held + i], t[_LOW + i]), t[_HIGH + i])
+                    out[speed_out + i] = 0.0
+        out[_TW * n + 3 * row] = vx
+        out[_TW * n + 3 * row + 1] = vy
+        out[_TW * n + 3 * row + 2] = wz
 
 
 @_jit
@@ -403,7 +400,9 @@ def solve_rows(t, twist, steer_now, policy, lo, hi, out):
     t: pack(mode set). steer_now: (N, 4) or (1, 4) present steering [rad], the one row then
     serving every command. policy: POLICY_CODES value.
     """
-    _solve_range(t, twist, steer_now, policy, lo, hi, out, twist.shape[0], np.empty(int(t[_PIECES_N])))
+    per_row = 0 if steer_now.shape[0] == 1 else 4
+    _solve_range(t, twist.reshape(twist.size), 0, steer_now.reshape(steer_now.size), 0, per_row, policy, lo, hi,
+                 out, twist.shape[0], np.empty(int(t[_PIECES_N])), 0)
 
 
 @_jit
@@ -424,9 +423,7 @@ def solve_one(t, vx, vy, wz, s0, s1, s2, s3, policy, out):
     out[ROW_FLOATS + 4] = s1
     out[ROW_FLOATS + 5] = s2
     out[ROW_FLOATS + 6] = s3
-    twist = out[ROW_FLOATS:ROW_FLOATS + 3].reshape((1, 3))
-    steer_now = out[ROW_FLOATS + 3:SINGLE_HEAD].reshape((1, 4))
-    _solve_range(t, twist, steer_now, policy, 0, 1, out, 1, out[SINGLE_HEAD:])
+    _solve_range(t, out, ROW_FLOATS, out, ROW_FLOATS + 3, 0, policy, 0, 1, out, 1, out, SINGLE_HEAD)
     return OK
 
 
@@ -439,24 +436,28 @@ def warmed_up():
 
     The first process compiles (seconds) under an exclusive file lock; processes starting at
     the same time (parallel test workers) wait for it and then load its cache instead of each
-    compiling too.
+    compiling too. solve_one comes back as its compiled entry point: the dispatcher's matching
+    of ten arguments to a signature costs a single call 0.1 us, and its one caller, solve,
+    passes exactly the types it was compiled for (float64 arrays, floats, an int).
     """
     if numba is None:
         return solve_rows, solve_one
+    one_args = (np.zeros(_PIECES), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.empty(SINGLE_HEAD))
 
     def warm() -> None:
         solve_rows(np.zeros(_PIECES), np.zeros((1, 3)), np.zeros((1, 4)), 0, 0, 1, np.empty(ROW_FLOATS))
-        solve_one(np.zeros(_PIECES), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.empty(SINGLE_HEAD))
+        solve_one(*one_args)
 
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX: compile without the lock
         warm()
-        return solve_rows, solve_one
-    with open(_lock_path(), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            warm()
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-    return solve_rows, solve_one
+    else:
+        with open(_lock_path(), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                warm()
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+    compiled = solve_one.overloads.get(tuple(numba.typeof(arg) for arg in one_args))
+    return solve_rows, getattr(compiled, "entry_point", solve_one)

@@ -198,22 +198,23 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     except (KeyError, TypeError):
         table = None
     if table is not None:
-        if type(twist) is np.ndarray and (twist.dtype is _FLOAT or twist.dtype == _FLOAT) and twist.shape == (3,):
+        if type(twist) is _NDARRAY and twist.shape == (3,) and (twist.dtype is _FLOAT or twist.dtype == _FLOAT):
             vx, vy, wz = twist.tolist()
         else:
             vx, vy, wz = _plain_three(twist)
         if vx is not None:
+            buffer = _empty(size)
             if current_steer is None:
-                s0 = s1 = s2 = s3 = 0.0
-            elif (type(current_steer) is np.ndarray and (current_steer.dtype is _FLOAT or current_steer.dtype == _FLOAT)
-                  and current_steer.shape == (4,)):
-                s0, s1, s2, s3 = current_steer.tolist()
+                status = _ONE(table, vx, vy, wz, 0.0, 0.0, 0.0, 0.0, code, buffer)
             else:
-                s0 = None
-            if s0 is not None:
-                buffer = np.empty(size)
-                if _ONE(table, vx, vy, wz, s0, s1, s2, s3, code, buffer) == kernel.OK:
-                    return _solution(name, policy, buffer)
+                status = _one_with_steer(table, vx, vy, wz, current_steer, code, buffer)
+            if status == _OK:
+                solution = _new(Solution)  # _solution(), spelled out: a call is 5 % of this path
+                state = solution.__dict__
+                state["mode"] = name
+                state["policy"] = policy
+                state["_buffer"] = buffer
+                return solution
     table, code, name, _ = _prepare(mode, geometry, policy)
     command = _as_twists(twist)
     rows = command.shape[0]
@@ -224,6 +225,20 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
 
 
 _FLOAT = np.dtype(np.float64)
+_NDARRAY = np.ndarray
+_empty = np.empty
+_new = object.__new__
+_OK = kernel.OK
+
+
+def _one_with_steer(table, vx, vy, wz, current_steer, code, buffer) -> int:
+    """solve_one with a (4,) float array of steering angles [rad]; a status that is not OK for
+    any other steering, which the general way then checks."""
+    if type(current_steer) is _NDARRAY and current_steer.shape == (4,) and (
+            current_steer.dtype is _FLOAT or current_steer.dtype == _FLOAT):
+        s0, s1, s2, s3 = current_steer.tolist()
+        return _ONE(table, vx, vy, wz, s0, s1, s2, s3, code, buffer)
+    return kernel.BAD_STEER
 _NOT_THREE = (None, None, None)
 
 
