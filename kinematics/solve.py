@@ -190,31 +190,34 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     saturation -> one common factor on all four speeds and the twist.
     Raises ValueError for an unknown mode or policy, a wrong shape, NaN or inf.
     """
-    # The single command with arguments seen before takes the short way: no re-validation, a
-    # few scalars and one buffer to the kernel. Anything else, or a NaN it finds, goes the
-    # general way below, which validates everything and names what is wrong.
+    # A single command with arguments seen before takes the short way: no re-validation, the
+    # numbers as Python floats and one buffer to the kernel. The kernel's entry point converts
+    # each number as float() does, as numpy's asarray(dtype=float) does, and raises TypeError
+    # for anything that is no number (a row of a 2-D array, a string that is none); that,
+    # three numbers that are not three, or a NaN the kernel finds, sends the call the general
+    # way below, which validates everything and names what is wrong.
     try:
         table, code, name, size = _PREPARED[mode, geometry, policy]
     except (KeyError, TypeError):
         table = None
-    if table is not None:
-        if type(twist) is _NDARRAY and twist.shape == (3,) and (twist.dtype is _FLOAT or twist.dtype == _FLOAT):
-            vx, vy, wz = twist.tolist()
-        else:
-            vx, vy, wz = _plain_three(twist)
-        if vx is not None:
-            buffer = _empty(size)
+    if table is not None and (type(twist) is _NDARRAY or type(twist) in _SEQUENCES):
+        buffer = _empty(size)
+        try:
+            vx, vy, wz = twist.tolist() if type(twist) is _NDARRAY else twist
             if current_steer is None:
                 status = _ONE(table, vx, vy, wz, 0.0, 0.0, 0.0, 0.0, code, buffer)
             else:
-                status = _one_with_steer(table, vx, vy, wz, current_steer, code, buffer)
-            if status == _OK:
-                solution = _new(Solution)  # _solution(), spelled out: a call is 5 % of this path
-                state = solution.__dict__
-                state["mode"] = name
-                state["policy"] = policy
-                state["_buffer"] = buffer
-                return solution
+                s0, s1, s2, s3 = current_steer.tolist() if type(current_steer) is _NDARRAY else current_steer
+                status = _ONE(table, vx, vy, wz, s0, s1, s2, s3, code, buffer)
+        except (TypeError, ValueError, OverflowError):
+            status = None
+        if status == _OK:
+            solution = _new(Solution)  # _solution(), spelled out: a call is 5 % of this path
+            state = solution.__dict__
+            state["mode"] = name
+            state["policy"] = policy
+            state["_buffer"] = buffer
+            return solution
     table, code, name, _ = _prepare(mode, geometry, policy)
     command = _as_twists(twist)
     rows = command.shape[0]
@@ -224,37 +227,16 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     return _solution(name, policy, buffer, rows)
 
 
-_FLOAT = np.dtype(np.float64)
 _NDARRAY = np.ndarray
 _empty = np.empty
 _new = object.__new__
 _OK = kernel.OK
-
-
-def _one_with_steer(table, vx, vy, wz, current_steer, code, buffer) -> int:
-    """solve_one with a (4,) float array of steering angles [rad]; a status that is not OK for
-    any other steering, which the general way then checks."""
-    if type(current_steer) is _NDARRAY and current_steer.shape == (4,) and (
-            current_steer.dtype is _FLOAT or current_steer.dtype == _FLOAT):
-        s0, s1, s2, s3 = current_steer.tolist()
-        return _ONE(table, vx, vy, wz, s0, s1, s2, s3, code, buffer)
-    return kernel.BAD_STEER
-_NOT_THREE = (None, None, None)
-
-
-def _plain_three(twist) -> tuple:
-    """A list or tuple of three plain numbers as floats (an int would be another type to the
-    kernel, a compile of its own); (None, None, None) otherwise."""
-    if type(twist) in (list, tuple) and len(twist) == 3:
-        vx, vy, wz = twist
-        if type(vx) in _PLAIN and type(vy) in _PLAIN and type(wz) in _PLAIN:
-            return float(vx), float(vy), float(wz)
-    return _NOT_THREE
+_SEQUENCES = (list, tuple)
 
 
 #: (mode, geometry, policy) as a caller passed them -> (packed table, policy code, mode name,
-#: single-call buffer length),
-#: for arguments that passed validation; cleared when it grows past _PREPARED_MAX.
+#: single-call buffer length), for arguments that passed validation; cleared when it grows
+#: past _PREPARED_MAX.
 _PREPARED: dict = {}
 _PREPARED_MAX = 64
 
@@ -307,8 +289,11 @@ def _run_kernel(table: np.ndarray, command: np.ndarray, steer_now: np.ndarray, p
         _ROWS(table, command, steer_now, policy_code, 0, rows, buffer)
         return
     bounds = np.linspace(0, rows, threads + 1).astype(int).tolist()
-    parts = [_pool().submit(_ROWS, table, command, steer_now, policy_code, lo, hi, buffer)
-             for lo, hi in zip(bounds[:-1], bounds[1:])]
+    pool = _pool()
+    parts = [pool.submit(_ROWS, table, command, steer_now, policy_code, lo, hi, buffer)
+             for lo, hi in zip(bounds[:-2], bounds[1:-1])]
+    # The calling thread solves the last range itself rather than wait idle for a worker.
+    _ROWS(table, command, steer_now, policy_code, bounds[-2], bounds[-1], buffer)
     for done in parts:
         done.result()
 

@@ -109,3 +109,19 @@ def test_another_geometry_is_not_solved_with_the_first_ones_table():
     assert not np.array_equal(default.steer, other.steer)
     np.testing.assert_array_equal(solve("general_ackermann", command, wide).steer, other.steer)
     np.testing.assert_array_equal(solve("general_ackermann", command).steer, default.steer)
+
+
+def test_numbers_of_other_kinds_are_taken_as_numpy_takes_them():
+    expected = solve("general_ackermann", [0.5, 0.0, 0.25])
+    for twist in (["0.5", "0", "0.25"], np.array([True, False, False]) * 0.5 + np.array([0.0, 0.0, 0.25]),
+                  [np.float32(0.5), np.int64(0), 0.25]):
+        got = solve("general_ackermann", twist, current_steer=[0, 0, 0, 0])
+        for field in FIELDS:
+            np.testing.assert_array_equal(getattr(got, field), getattr(expected, field), err_msg=f"{twist!r} {field}")
+    # Three things that are rows, not numbers, are a batch of three, as before.
+    rows = [[0.1, 0.0, 0.0], [0.2, 0.0, 0.1], [0.0, 0.0, 0.0]]
+    for batch in (np.array(rows), rows, tuple(np.array(rows))):
+        np.testing.assert_array_equal(solve("general_ackermann", batch).steer, solve("general_ackermann", np.array(rows)).steer)
+    for twist in (np.float64(0.1), [0.1, 0.0], np.zeros(4)):
+        with pytest.raises(ValueError, match="twist must have shape"):
+            solve("general_ackermann", twist)
