@@ -183,7 +183,7 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     command and for a wheel whose contact point is still (ICR on the wheel); zeros if None.
     policy: "paper" (nearest ICR, wz kept) or "twist" (nearest twist).
 
-    One pipeline for a single twist and a batch: kernel._solve_row, compiled by numba.
+    One pipeline for a single twist and a batch: kernel._solve_range, compiled by numba.
 
     Edge cases: zero command -> zero speeds, steering held; ICR at infinity -> translation with
     the heading limited to the mode's bands; ICR on a wheel -> that wheel keeps its angle;
@@ -191,11 +191,11 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     Raises ValueError for an unknown mode or policy, a wrong shape, NaN or inf.
     """
     # A single command with arguments seen before takes the short way: no re-validation, the
-    # numbers as Python floats and one buffer to the kernel. The kernel's entry point converts
-    # each number as float() does, as numpy's asarray(dtype=float) does, and raises TypeError
-    # for anything that is no number (a row of a 2-D array, a string that is none); that,
-    # three numbers that are not three, or a NaN the kernel finds, sends the call the general
-    # way below, which validates everything and names what is wrong.
+    # numbers as they are and one buffer to the kernel. The kernel's entry point converts each
+    # number as float() does, as numpy's asarray(dtype=float) does, and raises for anything
+    # that is not a number (a row of a 2-D array, a word); that, a count that is not three
+    # (four), or a NaN the kernel finds sends the call the general way below, which validates
+    # everything and names what is wrong.
     try:
         table, code, name, size = _PREPARED[mode, geometry, policy]
     except (KeyError, TypeError):
