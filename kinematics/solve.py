@@ -257,14 +257,10 @@ def _prepare(mode, geometry: RoverGeometry | None, policy: str) -> tuple[np.ndar
     return prepared
 
 
-#: A batch of at least this many rows is solved by the calling thread and pool threads at
-#: once, each taking the next chunk of rows until none is left: rows are independent and the
-#: compiled kernel releases the GIL. A pool thread that has not started by the time the rows
-#: run out is cancelled, not waited for, so a busy machine costs little more than one thread.
-#: Below this a hand-off costs more than it saves (1000 rows take about 0.17 ms on one core).
-PARALLEL_ROWS = 512
-#: Fewest rows in a chunk: each costs a kernel call and a turn at the GIL (about 1 us).
-CHUNK_ROWS = 256
+#: A batch of at least this many rows is split into one slice per core, solved on threads at
+#: once: rows are independent and the compiled kernel releases the GIL. Below it a thread
+#: hand-off costs more than it saves (a 4096-row batch takes about 0.7 ms on one core).
+PARALLEL_ROWS = 4_096
 #: Most threads one batch uses.
 MAX_THREADS = 4
 _POOL: concurrent.futures.ThreadPoolExecutor | None = None
@@ -285,26 +281,21 @@ def _pool() -> concurrent.futures.ThreadPoolExecutor:
 
 def _run_kernel(table: np.ndarray, command: np.ndarray, steer_now: np.ndarray, policy_code: int,
                 buffer: np.ndarray) -> None:
-    """kernel.solve_rows over all rows into buffer; large batches in chunks on threads (same
-    results: every row is solved on its own, into its own places in the buffer)."""
+    """kernel.solve_rows over all rows into buffer; large batches in row ranges on threads
+    (same results: every row is solved on its own, into its own places in the buffer)."""
     rows = command.shape[0]
     threads = _threads() if kernel.COMPILED and rows >= PARALLEL_ROWS else 1
     if threads == 1:
         _ROWS(table, command, steer_now, policy_code, 0, rows, buffer)
         return
-    chunk = max(CHUNK_ROWS, rows // (8 * threads))
-    starts = iter(range(0, rows, chunk))  # next() on it is atomic under the GIL
-
-    def work() -> None:
-        for start in starts:
-            _ROWS(table, command, steer_now, policy_code, start, min(start + chunk, rows), buffer)
-
+    bounds = np.linspace(0, rows, threads + 1).astype(int).tolist()
     pool = _pool()
-    helpers = [pool.submit(work) for _ in range(threads - 1)]
-    work()
-    for helper in helpers:
-        if not helper.cancel():
-            helper.result()
+    parts = [pool.submit(_ROWS, table, command, steer_now, policy_code, lo, hi, buffer)
+             for lo, hi in zip(bounds[:-2], bounds[1:-1])]
+    # The calling thread solves the last range itself rather than wait idle for a worker.
+    _ROWS(table, command, steer_now, policy_code, bounds[-2], bounds[-1], buffer)
+    for done in parts:
+        done.result()
 
 
 @functools.lru_cache(maxsize=64)
