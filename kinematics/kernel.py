@@ -1,12 +1,15 @@
 """The one solve pipeline, row by row: mode test, projection, inverse kinematics, desaturation.
 
-`solve` runs every command, a single (3,) twist or an (N, 3) batch, through `solve_rows`.
-The code is plain Python over floats; numba compiles it (``cache=True``: the first call after
+`solve` runs every command, a single (3,) twist or an (N, 3) batch, through one loop,
+`_solve_range`: a batch enters by `solve_rows`, a single command by `solve_one` (scalars in,
+so the call skips numpy's array conversion). Results go into one field-major float64 buffer
+per call (`FIELDS`); `field` reads a field out of it. The code is plain Python over floats; numba compiles it (``cache=True``: the first call after
 an install compiles for a few seconds, later processes load the machine code from the on-disk
 cache). Without numba the same functions run as Python, correct but slower.
 
 A mode set is packed once into one float64 vector (`pack`) so a call passes one array, not
-twenty: the dispatcher's cost per argument is what a single call pays most.
+twenty: the dispatcher's cost per argument is what a single call pays most, so a single
+call passes two arrays (the vector and its buffer) and scalars.
 """
 
 from __future__ import annotations
@@ -130,28 +133,24 @@ def _heading_ok(t, vx, vy):
 
 
 @_jit
-def _evaluate(t, vx, vy, wz, known_admissible, icr):
-    """(admissible, region) of a twist; icr[0:2] receives its ICR (NaN if none). A zero twist
-    is admissible with region NONE; a translation is tested on the mode's heading bands."""
+def _evaluate(t, vx, vy, wz, known_admissible):
+    """(admissible, region, icr x, icr y) of a twist, the ICR NaN if none. A zero twist is
+    admissible with region NONE; a translation is tested on the mode's heading bands."""
     if abs(wz) > ZERO_YAW_RATE:
         x = -vy / wz
         y = vx / wz
-        icr[0] = x
-        icr[1] = y
         code = _region_of_point(t, x, y, known_admissible)
         if int(t[_PIECES_N]) == 0:
-            return False, code
+            return False, code, x, y
         if t[_ORIGIN_ONLY] != 0.0:
-            return _below(x, y, POINT_TOLERANCE), code
+            return _below(x, y, POINT_TOLERANCE), code, x, y
         inside = t[_ALLOWED + code] != 0.0
         if t[_HAS_LINE] != 0.0:
             inside = inside and abs(x - t[_LINE_X]) <= POINT_TOLERANCE
-        return inside, code
-    icr[0] = math.nan
-    icr[1] = math.nan
+        return inside, code, x, y
     if _below(vx, vy, ZERO_LINEAR_SPEED):
-        return True, _NONE
-    return _heading_ok(t, vx, vy), _translation_region(vx, vy)
+        return True, _NONE, math.nan, math.nan
+    return _heading_ok(t, vx, vy), _translation_region(vx, vy), math.nan, math.nan
 
 
 @_jit
@@ -182,10 +181,10 @@ def _nearest_velocity(t, vx, vy):
 
 
 @_jit
-def _nearest_point(t, x, y, wz, scratch):
+def _nearest_point(t, x, y, wz, scratch, at):
     """Nearest point of the mode's finite set to (x, y) (policy "paper", see projection): the
     clamped foot on each boundary piece; ties (TIE_TOLERANCE) go to forward motion, then to
-    the ICR ahead, then to the first piece. scratch: (K,) work space."""
+    the ICR ahead, then to the first piece. scratch[at:at + K]: work space."""
     count = int(t[_PIECES_N])
     nearest = math.inf
     for k in range(count):
@@ -194,12 +193,12 @@ def _nearest_point(t, x, y, wz, scratch):
         ex = x - (t[j] + along * t[j + 2])
         ey = y - (t[j + 1] + along * t[j + 3])
         distance2 = ex * ex + ey * ey
-        scratch[k] = distance2
+        scratch[at + k] = distance2
         nearest = min(nearest, distance2)
     limit = nearest + TIE_TOLERANCE * (1.0 + x * x + y * y)
     best_key, best_x, best_y = -1, x, y
     for k in range(count):
-        if scratch[k] <= limit:  # the nearest, and pieces tied with it: rebuild their feet
+        if scratch[at + k] <= limit:  # the nearest, and pieces tied with it: rebuild their feet
             j = _PIECES + 5 * k
             along = min(max((x - t[j]) * t[j + 2] + (y - t[j + 1]) * t[j + 3], 0.0), t[j + 4])
             fx = t[j] + along * t[j + 2]
@@ -255,24 +254,65 @@ def _project_twist(t, vx, vy, wz):
     return factor * bx, factor * by, factor * bz / scale_l
 
 
-@_jit
-def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_icr, out_steer, out_speed,
-               out_admissible, out_scale, out_region):
-    """Solve every row of twist (N, 3) [m/s, m/s, rad/s] into the out_* arrays (N rows each).
+#: The solved fields of one command, in the order and widths they take in an output buffer.
+#: A buffer for N rows is field-major: each field's N rows are one C-ordered (N, width) block
+#: (width 1: an (N,) block), so every field is a plain view of the buffer. admissible and
+#: region are stored as 0.0/1.0 and as the Region code; `field` converts them.
+FIELDS = (("twist", 3), ("icr_commanded", 2), ("icr", 2), ("steer", 4), ("wheel_speed", 4),
+          ("admissible", 1), ("scale", 1), ("region", 1))
+#: Floats one row takes in a buffer.
+ROW_FLOATS = sum(width for _, width in FIELDS)
+#: Offset of each field's block, in units of rows (a block starts at offset * N).
+_OFFSET = {name: sum(width for _, width in FIELDS[:index]) for index, (name, _) in enumerate(FIELDS)}
+_WIDTH = dict(FIELDS)
+_TW, _ICRC, _ICR, _ST, _SP, _AD, _SC, _RE = (_OFFSET[name] for name, _ in FIELDS)
+#: A single call's buffer: one row, the command and the four present steering angles it was
+#: given, then work space for one float per boundary piece of the mode set (single_floats).
+SINGLE_HEAD = ROW_FLOATS + 7
+#: solve_one's status codes.
+OK, BAD_TWIST, BAD_STEER = 0, 1, 2
 
-    t: pack(mode set). steer_now: (N, 4) or (1, 4) present steering [rad], the one row then
-    serving every command. policy: POLICY_CODES value. The steps and tolerances are those
-    described in solve.solve.
+
+def single_floats(t: np.ndarray) -> int:
+    """Length of solve_one's buffer for the packed mode set t."""
+    return SINGLE_HEAD + int(t[_PIECES_N])
+
+
+def field(buffer: np.ndarray, rows: int, name: str) -> np.ndarray:
+    """Field `name` of a buffer of `rows` solved rows: a view ((N, width), or (N,) for width
+    1), except admissible (a new bool array) and region (a new int64 array)."""
+    width = _WIDTH[name]
+    start = _OFFSET[name] * rows
+    block = buffer[start:start + width * rows]
+    if name == "admissible":
+        return block != 0.0
+    if name == "region":
+        return block.astype(np.int64)
+    return block if width == 1 else block.reshape(rows, width)
+
+
+@_jit
+def _solve_range(t, twist, twist_at, steer_now, steer_at, steer_stride, policy, first, stop, out, n, scratch,
+                 scratch_at):
+    """Solve rows first..stop-1 into out, a field-major buffer of n rows (layout FIELDS).
+
+    Row r's command [vx m/s, vy m/s, wz rad/s] is twist[twist_at + 3 r:][:3], its present
+    steering [rad] steer_now[steer_at + steer_stride r:][:4] (stride 0: one row of angles
+    serves every command). policy: POLICY_CODES value. scratch[scratch_at:]: work space for one
+    float per boundary piece. The steps and tolerances are those described in solve.solve.
+
+    The one loop both entry points run. Everything is flat indices into the arrays given:
+    a view made in compiled code costs a single call more than its arithmetic, as does a
+    call per row.
     """
-    one_steer = steer_now.shape[0] == 1
-    icr = np.empty(2)
-    scratch = np.empty(int(t[_PIECES_N]))
-    for row in range(twist.shape[0]):
-        vx, vy, wz = twist[row, 0], twist[row, 1], twist[row, 2]
-        srow = 0 if one_steer else row
-        feasible, region = _evaluate(t, vx, vy, wz, False, icr)
-        out_icr_commanded[row, 0] = icr[0]
-        out_icr_commanded[row, 1] = icr[1]
+    for row in range(first, stop):
+        vx = twist[twist_at + 3 * row]
+        vy = twist[twist_at + 3 * row + 1]
+        wz = twist[twist_at + 3 * row + 2]
+        held = steer_at + steer_stride * row
+        feasible, region, cx, cy = _evaluate(t, vx, vy, wz, False)
+        out[_ICRC * n + 2 * row] = cx
+        out[_ICRC * n + 2 * row + 1] = cy
         is_turning = abs(wz) > ZERO_YAW_RATE
         is_zero = not is_turning and _below(vx, vy, ZERO_LINEAR_SPEED)
         if is_zero:
@@ -285,11 +325,13 @@ def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_ic
                 vx, vy = _nearest_velocity(t, vx, vy)
                 wz = 0.0
             else:
-                qx, qy = _nearest_point(t, out_icr_commanded[row, 0], out_icr_commanded[row, 1], wz, scratch)
+                qx, qy = _nearest_point(t, cx, cy, wz, scratch, scratch_at)
                 vx, vy = wz * qy, -wz * qx
-            region = _evaluate(t, vx, vy, wz, True, icr)[1]
-        out_admissible[row] = feasible
-        out_region[row] = region
+            region = _evaluate(t, vx, vy, wz, True)[1]
+        out[_AD * n + row] = 1.0 if feasible else 0.0
+        out[_RE * n + row] = region
+        steer_out = _ST * n + 4 * row
+        speed_out = _SP * n + 4 * row
 
         # Inverse kinematics: each wheel along its contact-point velocity, inside its range.
         peak = 0.0
@@ -300,8 +342,8 @@ def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_ic
             wvy = vy + wz * t[_WHEELS + 2 * i]
             if abs(wvx) < WHEEL_STILL_SPEED and abs(wvy) < WHEEL_STILL_SPEED and math.hypot(wvx, wvy) < WHEEL_STILL_SPEED:
                 # a still wheel keeps its angle (hypot decides, as before, at the threshold)
-                out_steer[row, i] = min(max(steer_now[srow, i], lo), hi)
-                out_speed[row, i] = 0.0
+                out[steer_out + i] = min(max(steer_now[held + i], lo), hi)
+                out[speed_out + i] = 0.0
                 continue
             # (angle - lo) mod 2 pi with one wrap: angle in [-pi, pi] and lo in (-pi, 0] (the
             # geometry's rule), so this is np.mod's result without its cost.
@@ -319,35 +361,70 @@ def solve_rows(t, twist, steer_now, policy, out_twist, out_icr_commanded, out_ic
                     forwards = not forwards
                 else:
                     offset = span
-            out_steer[row, i] = min(max(lo + offset, lo), hi)
+            out[steer_out + i] = min(max(lo + offset, lo), hi)
             magnitude = _norm(wvx, wvy)
             speed = (magnitude if forwards else -magnitude) / t[_RADIUS]
-            out_speed[row, i] = speed
+            out[speed_out + i] = speed
             peak = max(peak, abs(speed))
 
         # Desaturation: one factor on the four speeds and the twist.
         scale = t[_CAP] / peak if peak > t[_CAP] else 1.0
         if scale != 1.0:
             for i in range(4):
-                out_speed[row, i] *= scale
+                out[speed_out + i] *= scale
             vx, vy, wz = vx * scale, vy * scale, wz * scale
-        out_scale[row] = scale
+        out[_SC * n + row] = scale
         if abs(wz) > ZERO_YAW_RATE:
-            out_icr[row, 0] = -vy / wz
-            out_icr[row, 1] = vx / wz
+            out[_ICR * n + 2 * row] = -vy / wz
+            out[_ICR * n + 2 * row + 1] = vx / wz
         else:
-            out_icr[row, 0] = math.nan
-            out_icr[row, 1] = math.nan
+            out[_ICR * n + 2 * row] = math.nan
+            out[_ICR * n + 2 * row + 1] = math.nan
             if _below(vx, vy, ZERO_LINEAR_SPEED):
                 # What projection or desaturation left under the zero thresholds is a zero
                 # command: steering held, nothing rolls (rolling at held angles realises nothing).
                 vx, vy, wz = 0.0, 0.0, 0.0
                 for i in range(4):
-                    out_steer[row, i] = min(max(steer_now[srow, i], t[_LOW + i]), t[_HIGH + i])
-                    out_speed[row, i] = 0.0
-        out_twist[row, 0] = vx
-        out_twist[row, 1] = vy
-        out_twist[row, 2] = wz
+                    out[steer_out + i] = min(max(steer_now[held + i], t[_LOW + i]), t[_HIGH + i])
+                    out[speed_out + i] = 0.0
+        out[_TW * n + 3 * row] = vx
+        out[_TW * n + 3 * row + 1] = vy
+        out[_TW * n + 3 * row + 2] = wz
+
+
+@_jit
+def solve_rows(t, twist, steer_now, policy, lo, hi, out):
+    """Solve rows lo..hi-1 of twist (N, 3) [m/s, m/s, rad/s] into out, a field-major buffer
+    of N rows (ROW_FLOATS * N floats, layout FIELDS).
+
+    t: pack(mode set). steer_now: (N, 4) or (1, 4) present steering [rad], the one row then
+    serving every command. policy: POLICY_CODES value.
+    """
+    per_row = 0 if steer_now.shape[0] == 1 else 4
+    _solve_range(t, twist.reshape(twist.size), 0, steer_now.reshape(steer_now.size), 0, per_row, policy, lo, hi,
+                 out, twist.shape[0], np.empty(int(t[_PIECES_N])), 0)
+
+
+@_jit
+def solve_one(t, vx, vy, wz, s0, s1, s2, s3, policy, out):
+    """One command [m/s, m/s, rad/s] with present steering s0..s3 [rad] into out, a buffer of
+    single_floats(t) floats: the solved row (layout FIELDS), the command and steering as
+    given, work space. Scalars and one buffer: every array argument costs a single call more
+    than its solving does. Returns OK, or BAD_TWIST / BAD_STEER (a NaN or inf; out is then
+    unspecified) for the caller to name."""
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        return BAD_TWIST
+    if not (math.isfinite(s0) and math.isfinite(s1) and math.isfinite(s2) and math.isfinite(s3)):
+        return BAD_STEER
+    out[ROW_FLOATS] = vx
+    out[ROW_FLOATS + 1] = vy
+    out[ROW_FLOATS + 2] = wz
+    out[ROW_FLOATS + 3] = s0
+    out[ROW_FLOATS + 4] = s1
+    out[ROW_FLOATS + 5] = s2
+    out[ROW_FLOATS + 6] = s3
+    _solve_range(t, out, ROW_FLOATS, out, ROW_FLOATS + 3, 0, policy, 0, 1, out, 1, out, SINGLE_HEAD)
+    return OK
 
 
 def _lock_path() -> str:
@@ -355,26 +432,32 @@ def _lock_path() -> str:
 
 
 def warmed_up():
-    """solve_rows, compiled or loaded from numba's on-disk cache.
+    """(solve_rows, solve_one), compiled or loaded from numba's on-disk cache.
 
     The first process compiles (seconds) under an exclusive file lock; processes starting at
     the same time (parallel test workers) wait for it and then load its cache instead of each
-    compiling too.
+    compiling too. solve_one comes back as its compiled entry point: the dispatcher's matching
+    of ten arguments to a signature costs a single call 0.1 us, and its one caller, solve,
+    passes exactly the types it was compiled for (float64 arrays, floats, an int).
     """
     if numba is None:
-        return solve_rows
-    rows = np.zeros((1, 3))
-    args = (np.zeros(_PIECES), rows, np.zeros((1, 4)), 0, np.empty((1, 3)), np.empty((1, 2)), np.empty((1, 2)),
-            np.empty((1, 4)), np.empty((1, 4)), np.empty(1, dtype=bool), np.empty(1), np.empty(1, dtype=np.int64))
+        return solve_rows, solve_one
+    one_args = (np.zeros(_PIECES), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.empty(SINGLE_HEAD))
+
+    def warm() -> None:
+        solve_rows(np.zeros(_PIECES), np.zeros((1, 3)), np.zeros((1, 4)), 0, 0, 1, np.empty(ROW_FLOATS))
+        solve_one(*one_args)
+
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX: compile without the lock
-        solve_rows(*args)
-        return solve_rows
-    with open(_lock_path(), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            solve_rows(*args)
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-    return solve_rows
+        warm()
+    else:
+        with open(_lock_path(), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                warm()
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+    compiled = solve_one.overloads.get(tuple(numba.typeof(arg) for arg in one_args))
+    return solve_rows, getattr(compiled, "entry_point", solve_one)
