@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
+from backend.delay import DelayedBackend
 from backend.interface import Backend, BackendHealth, BackendStatus, ShadowReport, Telemetry, WheelCommand
 from kinematics import RoverGeometry
 
@@ -22,11 +23,19 @@ class BackendUnavailable(RuntimeError):
 
 def make_backend(settings: Settings, geometry: RoverGeometry) -> Backend:
     if settings.rover.backend == "sim":
-        return make_sim(settings)
+        return make_sim_backend(settings)
     primary = make_rover_link(settings)
     if settings.rover.shadow_sim:
         return ShadowedBackend(primary, make_sim(settings))
     return primary
+
+
+def make_sim_backend(settings: Settings) -> Backend:
+    """The simulation, behind a delayed link when settings.sim.link_delay_s is set."""
+    simulation = make_sim(settings)
+    if settings.sim.link_delay_s > 0.0:
+        return DelayedBackend(simulation, settings.sim.link_delay_s)
+    return simulation
 
 
 def make_sim(settings: Settings) -> Backend:
@@ -97,7 +106,9 @@ class ShadowedBackend(Backend):
     def health(self) -> BackendHealth:
         h = self._primary.health()
         # Built directly, not dataclasses.replace: this runs every control tick.
-        return BackendHealth(self.name, h.link, h.healthy, h.armed, h.requires_arming, h.message, h.telemetry_age, h.steering)
+        return BackendHealth(
+            self.name, h.link, h.healthy, h.armed, h.requires_arming, h.message, h.telemetry_age, h.steering, h.link_delay
+        )
 
     def status(self) -> BackendStatus:
         status = self._primary.status()

@@ -67,6 +67,7 @@ def state_to_dict(state: RoverState) -> dict:
         "odometry_error": state.odometry_error,
         "trace_epoch": state.trace_epoch,
         "message": state.message,
+        "predicted_pose": _pose2(state.predicted_pose),
     }
 
 

@@ -35,6 +35,8 @@ from app.guard import normalize_host, normalize_origin
 from description.robot import WHEEL_SETS
 from description.terrain import TERRAIN_KINDS
 from kinematics import DRIVE_MODES, POLICIES, ControllerConfig, check_mode, check_policy
+from kinematics.preview import MAX_HORIZON as MAX_PREVIEW_HORIZON
+from backend.delay import MAX_DELAY as MAX_LINK_DELAY
 from sim.soils import GROUNDS, SETUPS
 
 #: Hard bounds on any twist the API accepts; the configured speed limits sit below these.
@@ -188,6 +190,10 @@ class ControlSettings(_Group):
         "cmd_vel): fastest wheel speed over the ground while its wheels turn [m/s]",
     )
 
+    preview_horizon_s: float = Field(
+        3.0, gt=0.0, le=MAX_PREVIEW_HORIZON, description="How far ahead the motion preview looks [s]"
+    )
+
     @model_validator(mode="after")
     def _consistent_timing(self) -> ControlSettings:
         if self.watchdog_s >= self.lease_timeout_s:
@@ -249,6 +255,13 @@ class SimSettings(_Group):
     )
     seed: Annotated[int, Flag("--seed")] = Field(
         0, ge=0, description="Seed of the rough heightfield and the soil variation"
+    )
+    link_delay_s: Annotated[float, Flag("--link-delay", "SECONDS")] = Field(
+        0.0,
+        ge=0.0,
+        le=MAX_LINK_DELAY,
+        description="Delay each way between the app and the simulator, a slow link such as the Moon's (about "
+        "1.3 s) [s]; 0: none",
     )
 
 

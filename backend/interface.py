@@ -198,7 +198,9 @@ class ShadowReport:
 @dataclasses.dataclass(frozen=True)
 class BackendHealth:
     """What the control loop needs on every tick (Backend.health()). `healthy` False means the
-    app must stop and say `message`; telemetry_age [s] is the age of the newest telemetry."""
+    app must stop and say `message`; telemetry_age [s] is the age of the newest telemetry;
+    link_delay [s]: the one-way delay of commands to the rover and of its telemetry back, where
+    known (a delayed link, a measured round trip halved); None: none known (take it as 0)."""
 
     name: str
     link: LinkState
@@ -208,6 +210,7 @@ class BackendHealth:
     message: str = ""
     telemetry_age: float | None = None
     steering: SteeringCommand = SteeringCommand.JOINT_GOALS
+    link_delay: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -235,7 +238,7 @@ class BackendStatus(BackendHealth):
         diagnostics=)."""
         return cls(
             health.name, health.link, health.healthy, health.armed, health.requires_arming, health.message,
-            health.telemetry_age, health.steering, **facts,
+            health.telemetry_age, health.steering, health.link_delay, **facts,
         )
 
 

@@ -71,6 +71,13 @@ class RoverState:
     odometry_error: float | None  # |odometry - truth| in the plane [m], None without truth
     trace_epoch: int  # increments when the traces are cleared or the rover is reset
     message: str = ""  # what the operator must know: e-stop, fault reason, re-arm needed ("" when fine)
+    #: Where the rover will be when a command sent now takes effect (x, y, yaw), odom frame: the
+    #: odometry pose of the newest telemetry advanced through the commands still in flight
+    #: (app.control.prediction); the odometry pose itself on a link without delay. None: unknown.
+    predicted_pose: tuple[float, float, float] | None = None
+    #: (x, y) points [m], odom frame, from the newest telemetry's pose to predicted_pose, for
+    #: drawing (not in the API).
+    predicted_path: tuple[tuple[float, float], ...] = ()
 
     @functools.cached_property
     def backend_facts(self) -> StatusFacts:

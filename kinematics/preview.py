@@ -162,13 +162,19 @@ def preview(
     )
 
 
-def _integrate(twists: np.ndarray, period: float, horizon: float, sample_period: float) -> np.ndarray:
-    """Poses [t, x, y, yaw] from the origin under `twists` (N, 3), each held for `period` [s]
-    (the last tick cut at the horizon), sampled every sample_period [s] and at the horizon."""
-    n = twists.shape[0]
-    durations = np.full(n, period)
-    durations[-1] = horizon - period * (n - 1)
-    step = twists * durations[:, None]  # body-frame (dx, dy, dtheta) of each tick
+def integrate_twists(twists, durations, start=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Poses (N + 1, 3) [x m, y m, yaw rad] from `start` (x, y, yaw) under body twists (N, 3)
+    [vx m/s, vy m/s, wz rad/s], each held for its duration (N,) [s], along exact SE(2) arcs (a
+    series form below SMALL_ANGLE per step). Row 0 is `start`; yaw is not wrapped (it counts
+    whole turns). Vectorised; ValueError for mismatched shapes or non-finite values."""
+    twists = np.asarray(twists, dtype=float).reshape(-1, 3)
+    durations = np.asarray(durations, dtype=float).reshape(-1)
+    origin = _vector("start", start, 3, "(x m, y m, yaw rad)")
+    if durations.shape != (twists.shape[0],):
+        raise ValueError(f"durations must be one per twist, {twists.shape[0]}, got {durations.shape[0]}")
+    if not (np.all(np.isfinite(twists)) and np.all(np.isfinite(durations))):
+        raise ValueError("twists and durations must be finite")
+    step = twists * durations[:, None]  # body-frame (dx, dy, dtheta) of each segment
     dtheta = step[:, 2]
     small = np.abs(dtheta) < SMALL_ANGLE
     safe = np.where(small, 1.0, dtheta)
@@ -176,15 +182,31 @@ def _integrate(twists: np.ndarray, period: float, horizon: float, sample_period:
     b = np.where(small, dtheta / 2.0, (1.0 - np.cos(dtheta)) / safe)  # (1 - cos t)/t
     local_x = a * step[:, 0] - b * step[:, 1]
     local_y = b * step[:, 0] + a * step[:, 1]
-    yaw = np.concatenate(([0.0], np.cumsum(dtheta)))  # heading at the start of each tick, and the end
-    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
-    x = np.concatenate(([0.0], np.cumsum(c * local_x - s * local_y)))
-    y = np.concatenate(([0.0], np.cumsum(s * local_x + c * local_y)))
+    poses = np.empty((twists.shape[0] + 1, 3))
+    poses[0] = origin
+    np.cumsum(dtheta, out=poses[1:, 2])
+    poses[1:, 2] += origin[2]
+    heading = poses[:-1, 2]  # at the start of each segment
+    c, s = np.cos(heading), np.sin(heading)
+    np.cumsum(c * local_x - s * local_y, out=poses[1:, 0])
+    np.cumsum(s * local_x + c * local_y, out=poses[1:, 1])
+    poses[1:, 0] += origin[0]
+    poses[1:, 1] += origin[1]
+    return poses
+
+
+def _integrate(twists: np.ndarray, period: float, horizon: float, sample_period: float) -> np.ndarray:
+    """Poses [t, x, y, yaw] from the origin under `twists` (N, 3), each held for `period` [s]
+    (the last tick cut at the horizon), sampled every sample_period [s] and at the horizon."""
+    n = twists.shape[0]
+    durations = np.full(n, period)
+    durations[-1] = horizon - period * (n - 1)
+    poses = integrate_twists(twists, durations)
     t = np.concatenate(([0.0], np.cumsum(durations)))
     samples = np.arange(0.0, horizon, sample_period)
     samples = np.append(samples[samples < horizon - 1e-9], horizon)
-    # Between tick boundaries the motion is one arc; sampling at the nearest boundary at or before
-    # the sample time keeps the exact poses (sample_period is a multiple of period in practice).
+    # Poses are exact at tick boundaries; each sample takes the boundary at or before it
+    # (sample_period is a multiple of period in practice, so nothing is lost).
     index = np.clip(np.searchsorted(t, samples + 1e-9, side="right") - 1, 0, n)
-    heading = (yaw[index] + np.pi) % (2.0 * np.pi) - np.pi
-    return np.column_stack((t[index], x[index], y[index], heading))
+    heading = (poses[index, 2] + np.pi) % (2.0 * np.pi) - np.pi
+    return np.column_stack((t[index], poses[index, 0], poses[index, 1], heading))

@@ -53,6 +53,7 @@ class StatusBuilder:
             self._built_at = key
         refused = self._refused
         telemetry = shared.telemetry
+        rtt = shared.notes["rtt_s"]
         message = shared.message if not refused else f"{shared.message}; {refused}"
         return BackendHealth(
             name=self._name,
@@ -63,6 +64,8 @@ class StatusBuilder:
             message=message,
             telemetry_age=None if telemetry is None else now - telemetry.received,
             steering=self._steering,
+            # The measured round trip (WebSocket pings), halved: the link is taken as symmetric.
+            link_delay=None if rtt is None else rtt / 2.0,
         )
 
     def _rebuild_locked(self, shared: LinkShared) -> None:

@@ -227,6 +227,12 @@ class RoverStateOut(_Out):
     odometry_error: float | None = Field(description="|odometry - truth| in the plane [m]; null without truth")
     trace_epoch: int = Field(description="Increments when the traces are cleared or the rover is reset")
     message: str = Field(description="What the operator must know (e-stop, fault, re-arm); empty when fine")
+    predicted_pose: Pose2DOut | None = Field(
+        None,
+        description="Where the rover will be when a command sent now takes effect, odom frame: the newest "
+        "telemetry's odometry pose advanced through the commands still in flight on a delayed link (the "
+        "odometry pose when the link has no delay)",
+    )
 
 
 class HealthOut(_Out):

@@ -37,6 +37,7 @@ import numpy as np
 from app.lease import Lease
 from app.settings import Settings
 from backend.state import Phase, RoverState
+from backend.delay import MAX_DELAY
 from backend.interface import Backend, BackendHealth, SteeringCommand, WheelCommand
 from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, get_mode
 
@@ -44,6 +45,7 @@ from .diagnostics import Diagnostics
 from .estimator import Estimator
 from .inputs import OperatorInputs, check_duration, check_speed_limits, checked_pose, finite_twist, twist_from_icr
 from .mailbox import ARM, RELEASE, Mailbox, Request
+from .prediction import Predictor
 from .publishing import Publisher, triple
 from .safety import EStopLatched, SafetyGate, fault_reason
 from .schedule import TickClock
@@ -87,6 +89,7 @@ class ControlLoop:
         self._controller = PhaseController(geometry, settings.control.mode, settings.control.controller_config(), policy=settings.control.policy)
         self._out: ControlOutput = self._controller.output()  # this tick's goals
         self._estimator = Estimator(geometry, self._period, self._t0, settings.traces.trace_capacity, settings.traces.trace_rate_hz)
+        self._predictor = Predictor(self._period, MAX_DELAY)
         self._health: BackendHealth | None = None
         self._phase = Phase.FAULT
         self._message = "waiting for telemetry"
@@ -345,6 +348,25 @@ class ControlLoop:
             self._diagnostics.overruns += schedule.advance()
             stop_event.wait(schedule.remaining())
 
+    def step(self) -> None:
+        """Run one tick now, on the caller's thread, for a loop that is not started: a script
+        steps it in lockstep with a simulation it steps itself, on a clock it moves (the one
+        given at construction). The tick is the loop thread's (hooks and listeners included).
+        RuntimeError once start() has been called."""
+        if self._thread is not None:
+            raise RuntimeError("step() is for a loop that is not started; this one runs its own thread")
+        self._gate.open_sends(threading.current_thread())
+        start = self._clock()
+        try:
+            notify = self._tick_once(start)
+        except Exception as exc:
+            notify = False
+            self._on_error(exc)
+        self._publisher.call_hooks()
+        self._diagnostics.record(0.0, self._clock() - start)
+        if notify:
+            self._publisher.notify()
+
     def _on_error(self, exc: Exception) -> None:
         log.exception("control tick failed; stopping the rover")
         self._diagnostics.errors += 1
@@ -392,6 +414,9 @@ class ControlLoop:
             self._phase = _PHASES[self._out.phase]
 
         self._gate.send(estop_generation, lambda overtaken, source: self._command(overtaken, source, now))
+        self._predictor.record(now, self._out.twist)
+        delay = health.link_delay if health.link_delay is not None else 0.0
+        self._predictor.predict(now, self._estimator.pose, self._estimator.telemetry_age, min(delay, MAX_DELAY))
 
         self._publish(now)
         picked_up = inputs.request_seq != self._request_seq_seen
@@ -419,6 +444,7 @@ class ControlLoop:
     def _apply_reset(self, pose: tuple[float, float, float] | None, now: float) -> None:
         self._backend.reset(pose)
         self._estimator.reset(pose, now)
+        self._predictor.clear()
         self._controller.halt()
         self._out = self._controller.output()
 
@@ -444,4 +470,5 @@ class ControlLoop:
             health=self._health,
             message=self._message,
             lease=self._lease.holder(now),
+            predictor=self._predictor,
         )

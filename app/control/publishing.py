@@ -24,6 +24,7 @@ from kinematics import ControlOutput, RoverGeometry
 
 from backend.state import Phase, RoverState, WheelState
 from .estimator import Estimator
+from .prediction import PATH_POINTS, Predictor
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +50,10 @@ class Publisher:
             for name, size in (
                 ("command", 3), ("twist", 3), ("steer", 4), ("steer_goal", 4), ("rate", 4),
                 ("speed_goal", 4), ("angle", 4), ("truth", 6), ("icr_commanded", 2), ("icr", 2),
+                ("predicted", 3),
             )
         }
+        self._pub["predicted_path"] = np.zeros((PATH_POINTS, 2))
         self._cache_tick = -1
         self._cache_state: RoverState | None = None
         self._hooks: tuple[TickHook, ...] = ()  # replaced under _lock, never mutated
@@ -76,11 +79,13 @@ class Publisher:
         health: BackendHealth | None,
         message: str,
         lease: str | None,
+        predictor: Predictor | None = None,
     ) -> None:
         """Copy one tick's outputs at loop time `now` [s]; no array is allocated.
 
         command: the operator's target twist this tick (zero when stale); out: the controller's
-        goals; lease: the lease holder; the rest as in RoverState.
+        goals; lease: the lease holder; predictor: the predictive display's estimate (None: the
+        odometry pose stands for it); the rest as in RoverState.
         """
         with self._lock:
             pub = self._pub
@@ -109,6 +114,12 @@ class Publisher:
             pub["epoch"] = estimator.trace_epoch
             pub["message"] = message
             pub["lease"] = lease
+            if predictor is None:
+                pub["predicted"][:] = estimator.pose
+                pub["predicted_path"][:] = estimator.pose[:2]
+            else:
+                np.copyto(pub["predicted"], predictor.pose)
+                np.copyto(pub["predicted_path"], predictor.path)
             self._tick += 1
 
     def snapshot(self) -> RoverState:
@@ -176,6 +187,8 @@ class Publisher:
             odometry_error=error,
             trace_epoch=pub["epoch"],
             message=pub["message"],
+            predicted_pose=triple(pub["predicted"]),
+            predicted_path=tuple((float(x), float(y)) for x, y in pub["predicted_path"]),
         )
 
     # ---------------------------------------------------------------- tick hooks
