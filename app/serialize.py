@@ -68,6 +68,7 @@ def state_to_dict(state: RoverState) -> dict:
         "trace_epoch": state.trace_epoch,
         "message": state.message,
         "predicted_pose": _pose2(state.predicted_pose),
+        "link_delay": state.link_delay,
     }
 
 

@@ -78,6 +78,8 @@ class RoverState:
     #: (x, y) points [m], odom frame, from the newest telemetry's pose to predicted_pose, for
     #: drawing (not in the API).
     predicted_path: tuple[tuple[float, float], ...] = ()
+    #: The link's one-way delay [s] the prediction used (BackendHealth.link_delay); None: unknown.
+    link_delay: float | None = None
 
     @functools.cached_property
     def backend_facts(self) -> StatusFacts:

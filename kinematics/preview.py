@@ -24,6 +24,7 @@ FL, FR, RL, RR, SI units, radians; poses are rows [t s, x m, y m, yaw rad], t fr
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 
@@ -93,6 +94,7 @@ def preview(
     period: float = 0.01,
     sample_period: float = SAMPLE_PERIOD,
     twist_steered: bool = False,
+    feedback_delay: float = 0.0,
 ) -> Preview:
     """The motion the control loop makes of request `twist` [vx m/s, vy m/s, wz rad/s] in drive
     mode `mode` over `horizon` [s] (0 < horizon <= MAX_HORIZON).
@@ -102,7 +104,9 @@ def preview(
     (default `mode`; another one makes the preview a mode switch, which re-steers). policy,
     config, twist_steered: as PhaseController takes them; period [s]: the control period the
     loop ticks at; sample_period [s]: spacing of the returned poses (the last one is at the
-    horizon). ValueError naming the problem for an unknown mode or policy, non-finite or wrongly
+    horizon); feedback_delay [s] (>= 0): the controller sees the measured steering and wheel
+    rates this late, a delayed link's round trip (a re-steer then waits that much longer for the
+    steering to read settled). ValueError naming the problem for an unknown mode or policy, non-finite or wrongly
     shaped arrays, or a period outside (0, 1] s.
     """
     request = _vector("twist", twist, 3, "[vx m/s, vy m/s, wz rad/s]")
@@ -125,6 +129,14 @@ def preview(
             np.copyto(rate, primed.wheel_speed)
     controller.set_mode(mode)  # ValueError for an unknown mode; a switch re-steers
 
+    if not (isinstance(feedback_delay, (int, float)) and math.isfinite(feedback_delay)
+            and 0.0 <= feedback_delay <= 2.0 * MAX_HORIZON):
+        raise ValueError(f"feedback_delay must be a number in [0, {2.0 * MAX_HORIZON}] s, got {feedback_delay!r}")
+    # What the controller reads: the plant as it was feedback_delay ago (oldest first).
+    seen = collections.deque(
+        [(measured.copy(), rate.copy())] * (int(round(feedback_delay / period)) + 1),
+        maxlen=int(round(feedback_delay / period)) + 1,
+    )
     ticks = max(1, int(math.ceil(horizon / period - 1e-9)))
     twists = np.zeros((ticks, 3))
     slew = geometry.max_steer_rate * period
@@ -134,7 +146,8 @@ def preview(
     out = controller.output()
     k = 0
     while k < ticks:
-        out = controller.update(request, measured, rate, k * period, period)
+        seen_steer, seen_rate = seen[0]
+        out = controller.update(request, seen_steer, seen_rate, k * period, period)
         twists[k] = out.twist
         if out.phase in ("stopping", "resteer", "confirm"):
             paused = True
@@ -145,8 +158,11 @@ def preview(
         # The plant: steering slews at the rate cap, the wheels take their goals.
         np.add(measured, np.clip(out.steer - measured, -slew, slew), out=measured)
         np.copyto(rate, out.wheel_speed)
+        seen.append((measured.copy(), rate.copy()))
         k += 1
-        settled = out.phase in ("drive", "idle") and float(np.max(np.abs(out.steer - measured))) <= SETTLED
+        settled = out.phase in ("drive", "idle") and max(
+            float(np.max(np.abs(out.steer - measured))), float(np.max(np.abs(out.steer - seen[0][0])))
+        ) <= SETTLED
         key = (out.phase, *out.twist.tolist())
         if settled and key == last:
             break  # nothing changes any more: the rest of the horizon holds this twist

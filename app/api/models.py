@@ -233,6 +233,10 @@ class RoverStateOut(_Out):
         "telemetry's odometry pose advanced through the commands still in flight on a delayed link (the "
         "odometry pose when the link has no delay)",
     )
+    link_delay: float | None = Field(
+        None, description="One-way delay of the link to the rover [s], where known (--link-delay, or half the "
+        "rover link's measured round trip)"
+    )
 
 
 class HealthOut(_Out):
@@ -457,3 +461,20 @@ class ReplayStatusOut(_Out):
     truncated: bool | None = Field(None, description="The file ended early (a crash); read up to its last chunk")
     meta: dict | None = Field(None, description="The recording's session metadata")
     state: RoverStateOut | None = Field(None, description="The recorded state at the play head")
+
+
+class PreviewOut(_Out):
+    """GET /api/preview: the motion a request would make, after projection, desaturation and the
+    re-steer pause, without moving anything."""
+
+    mode: DriveModeName = Field(description="The drive mode previewed")
+    resteer_s: float = Field(
+        ge=0.0, description="Time from now until the wheels drive the new motion (stop, re-steer, confirm) [s]; 0 "
+        "when the rover drives straight into it"
+    )
+    reason: str = Field(description="Why it re-steers (mode_switch, steering_jump, crosses_excluded_region); empty when not")
+    twist: TwistOut = Field(description="The twist driven at the end of the horizon, after projection and desaturation")
+    poses: list[Annotated[list[float], Field(min_length=4, max_length=4)]] = Field(
+        description="[t s, x m, y m, yaw rad] in the rover's body frame now (x forward, y left), t from now to "
+        "the horizon"
+    )

@@ -60,6 +60,18 @@ def twist_from_icr(icr_x: float, icr_y: float, speed: float, geometry: RoverGeom
     return np.array([wz * icr_y, -wz * icr_x, wz])
 
 
+def limit_scale(request, max_linear: float, max_yaw: float) -> float:
+    """The factor in (0, 1] that scales twist `request` [vx m/s, vy m/s, wz rad/s] down uniformly
+    (ICR kept) to |(vx, vy)| <= max_linear [m/s] and |wz| <= max_yaw [rad/s]."""
+    linear = math.hypot(request[0], request[1])
+    scale = 1.0
+    if linear > max_linear:
+        scale = max_linear / linear
+    if abs(request[2]) * scale > max_yaw:
+        scale = max_yaw / abs(request[2])
+    return scale
+
+
 def check_speed_limits(max_linear: float, max_angular: float) -> None:
     """ValueError unless max_linear is in (0, API_MAX_LINEAR_SPEED] [m/s] and max_angular in
     (0, API_MAX_YAW_RATE] [rad/s]."""
@@ -140,13 +152,7 @@ class OperatorInputs:
     def record_drive(self, request: np.ndarray, now: float, duration: float) -> None:
         """Record a checked twist request [vx m/s, vy m/s, wz rad/s] made at `now` [s] for
         `duration` [s], scaled down uniformly to the speed limits."""
-        linear = math.hypot(request[0], request[1])
-        scale = 1.0
-        if linear > self.max_linear:
-            scale = self.max_linear / linear
-        if abs(request[2]) * scale > self.max_yaw:
-            scale = self.max_yaw / abs(request[2])
-        np.multiply(request, scale, out=self.request)
+        np.multiply(request, limit_scale(request, self.max_linear, self.max_yaw), out=self.request)
         self.watchdog.feed(now, duration)
         self.request_seq += 1
 

@@ -415,8 +415,8 @@ class ControlLoop:
 
         self._gate.send(estop_generation, lambda overtaken, source: self._command(overtaken, source, now))
         self._predictor.record(now, self._out.twist)
-        delay = health.link_delay if health.link_delay is not None else 0.0
-        self._predictor.predict(now, self._estimator.pose, self._estimator.telemetry_age, min(delay, MAX_DELAY))
+        delay = None if health.link_delay is None else min(health.link_delay, MAX_DELAY)
+        self._predictor.predict(now, self._estimator.pose, self._estimator.telemetry_age, delay)
 
         self._publish(now)
         picked_up = inputs.request_seq != self._request_seq_seen

@@ -38,6 +38,7 @@ class Predictor:
         self.pose = np.zeros(3)  # the prediction (x, y, yaw), odom frame
         self.path = np.zeros((PATH_POINTS, 2))  # (x, y) from the telemetry's pose to the prediction
         self._pick = np.zeros(PATH_POINTS, dtype=int)
+        self.delay: float | None = None  # the one-way delay of the last prediction [s], None: unknown
 
     def record(self, now: float, twist: np.ndarray) -> None:
         """The command sent at `now` [s] realises body twist `twist` (3,)."""
@@ -53,7 +54,10 @@ class Predictor:
 
     def predict(self, now: float, pose, telemetry_age: float | None, delay: float) -> None:
         """Update `pose` and `path` at loop time `now` [s] from the odometry `pose` (x, y, yaw)
-        of the newest telemetry, its age [s] (None: no telemetry yet) and the one-way `delay` [s]."""
+        of the newest telemetry, its age [s] (None: no telemetry yet) and the one-way `delay` [s]
+        (None: unknown, taken as 0)."""
+        self.delay = delay
+        delay = 0.0 if delay is None else delay
         start = np.asarray(pose, dtype=float)
         n = min(self._count, self._capacity)
         if telemetry_age is None or n == 0:

@@ -114,6 +114,7 @@ class Publisher:
             pub["epoch"] = estimator.trace_epoch
             pub["message"] = message
             pub["lease"] = lease
+            pub["link_delay"] = None if predictor is None else predictor.delay
             if predictor is None:
                 pub["predicted"][:] = estimator.pose
                 pub["predicted_path"][:] = estimator.pose[:2]
@@ -189,6 +190,7 @@ class Publisher:
             message=pub["message"],
             predicted_pose=triple(pub["predicted"]),
             predicted_path=tuple((float(x), float(y)) for x, y in pub["predicted_path"]),
+            link_delay=pub["link_delay"],
         )
 
     # ---------------------------------------------------------------- tick hooks

@@ -1,7 +1,7 @@
 """Schemathesis hooks for test_openapi_contract (loaded by the CLI from SCHEMATHESIS_HOOKS).
 
 One rule of the API cannot be written in JSON Schema: |(vx, vy)| <= API_MAX_LINEAR_SPEED on
-POST /api/command and POST /api/solve is a disc, and the schema can only bound vx and vy each
+POST /api/command and POST /api/solve (in the body) and GET /api/preview (in the query) is a disc, and the schema can only bound vx and vy each
 on its own (the disc's bounding square). The models' descriptions state the rule (DISC_RULE). A
 schema-valid pair outside the disc is refused with the documented 422, which schemathesis'
 positive_data_acceptance check (ST202) would report. Only that failure is dropped, and only when
@@ -18,13 +18,13 @@ import schemathesis
 from app.settings import API_MAX_LINEAR_SPEED
 
 #: The operations whose body carries vx and vy under the disc rule.
-DISC_OPERATIONS = frozenset({("POST", "/api/command"), ("POST", "/api/solve")})
+DISC_OPERATIONS = frozenset({("POST", "/api/command"), ("POST", "/api/solve"), ("GET", "/api/preview")})
 #: Code of schemathesis' "schema-valid request rejected" failure.
 POSITIVE_DATA_REJECTED = "ST202"
 
 
 def outside_disc(body: object) -> bool:
-    """The body is a JSON object whose vx and vy are numbers with |(vx, vy)| over the bound."""
+    """The body (or query) is a JSON object whose vx and vy are numbers with |(vx, vy)| over the bound."""
     if not isinstance(body, dict):
         return False
     vx, vy = body.get("vx", 0.0), body.get("vy", 0.0)
@@ -39,6 +39,6 @@ def filter_failure(context, failure, case, response) -> bool:
         getattr(failure, "code", None) == POSITIVE_DATA_REJECTED
         and (case.method.upper(), case.operation.path) in DISC_OPERATIONS
         and response.status_code == 422
-        and outside_disc(case.body)
+        and (outside_disc(case.body) or outside_disc(case.query))
     )
     return not disc_refusal

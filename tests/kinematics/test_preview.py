@@ -77,6 +77,16 @@ def test_resteer_pause_from_straight_wheels_is_the_slew_at_the_rate_cap_plus_con
     )
 
 
+def test_a_delayed_link_adds_its_round_trip_to_the_pause():
+    twist = [0.2, 0.0, 0.25]
+    direct = preview("symmetric_ackermann", twist, G, np.zeros(4), period=PERIOD)
+    delayed = preview("symmetric_ackermann", twist, G, np.zeros(4), period=PERIOD, feedback_delay=2.0)
+    assert delayed.resteer_s == pytest.approx(direct.resteer_s + 2.0, abs=2 * PERIOD)
+    # The same arc after the pause: the end pose is the direct one's, two seconds less of it.
+    shorter = preview("symmetric_ackermann", twist, G, np.zeros(4), period=PERIOD, horizon=1.0)
+    np.testing.assert_allclose(delayed.poses[-1, 1:], shorter.poses[-1, 1:], atol=0.25 * 2 * PERIOD)
+
+
 def test_a_mode_switch_while_driving_stops_re_steers_and_drives_the_new_mode():
     twist = [0.2, 0.0, 0.25]
     p = preview(
@@ -121,6 +131,7 @@ def test_saturated_request_is_desaturated_like_solve():
         ({"mode": "warp"}, "mode"),
         ({"policy": "nearest"}, "policy"),
         ({"driving": [math.inf, 0.0, 0.0]}, "driving"),
+        ({"feedback_delay": -0.1}, "feedback_delay"),
     ],
 )
 def test_bad_input_names_the_problem(kwargs, needle):

@@ -1,5 +1,5 @@
 """API routers, one module per concern; each router carries its own prefix and tags."""
 
-from . import drive, estop, health, kinematics, state, teleop
+from . import drive, estop, health, kinematics, preview, state, teleop
 
-ROUTERS = (health.router, state.router, drive.router, estop.router, kinematics.router, teleop.router)
+ROUTERS = (health.router, state.router, drive.router, estop.router, kinematics.router, preview.router, teleop.router)
