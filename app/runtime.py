@@ -36,6 +36,7 @@ from .gui import RoverGui
 from .port import ControlPort
 from .replay import Replay, ReplayPort, ReplayReadOnly
 from .scene import RoverScene
+from .scene.motion import MotionOverlay
 from .settings import Settings
 from .viser_private import start_private_viser
 
@@ -119,6 +120,7 @@ class Runtime:
         self.viser_port: int | None = None
         self.viser_secret: str | None = None  # the relay's pass to the private viser port
         self.scene: RoverScene | None = None
+        self.motion: MotionOverlay | None = None
         self.gui: RoverGui | None = None
         self._scene_stop = threading.Event()
         self._scene_thread: threading.Thread | None = None
@@ -155,6 +157,7 @@ class Runtime:
                 max_yaw_rate=self.settings.control.max_yaw_rate,
             )
             self.scene = RoverScene(self.viser, self.geometry, urdf_path(self.settings.rover.wheel_set), self.port)
+            self.motion = MotionOverlay(self.viser, self.geometry, self.settings, self.scene.base_height)
             self._scene_thread = threading.Thread(target=self._scene_loop, name="viser-scene", daemon=True)
             self._scene_thread.start()
         except BaseException:
@@ -169,7 +172,7 @@ class Runtime:
             self._scene_thread.join(timeout=1.0)
             self._scene_thread = None
         _quietly(self.close_replay, "close_replay")
-        for name in ("scene", "gui"):
+        for name in ("motion", "scene", "gui"):
             part = getattr(self, name)
             if part is not None:
                 _quietly(part.close, f"{name}.close")
@@ -270,6 +273,8 @@ class Runtime:
             try:
                 state = self._scene_state()
                 self.scene.update(state)
+                scene = self.scene
+                self.motion.update(state, float(scene.ground_frame.origin[2]), scene.target_icr, scene.icr_speed)
                 self.gui.update(state)
                 failures = 0
             except Exception:

@@ -16,6 +16,10 @@ Scene nodes, built once and updated in place:
     /traces/odometry, /traces/truth,     chunked polylines, cleared on `trace_epoch` changes
     /traces/shadow                       (shadow: the shadow simulation's base_link track)
     /shadow                              ghost of the shadow simulation's rover (only with one)
+    /preview/ghost, /preview/path,       the motion preview of the held command or the picked
+    /preview/pause                       ICR (app.scene.motion), and its re-steer pause
+    /predicted/ghost, /predicted/path    on a delayed link: the rover where a command sent now
+                                         takes effect, and the path from the delayed rover
 
 The shadow simulation (`serve --backend rover --shadow-sim`) reports its pose in the backend
 status: state.backend_facts.shadow.pose, a Pose3D (x, y, z [m], roll, pitch, yaw [rad]) or None.
@@ -29,7 +33,8 @@ Modules: geometry (pure numpy/shapely: ground plane, click rays, polygon fills, 
 lines, the height-field mesh, a mode's drawable pieces), style (colours and sizes), lighting
 (the lights, no environment map, the rover's matte materials: why, in its docstring), traces
 (chunked polylines), joints (URDF joint frames in closed form), rover_scene (RoverScene, the
-nodes), panel (ScenePanel, the viewer's GUI folder and each tab's click-to-drive line).
+nodes), panel (ScenePanel, the viewer's GUI folder and each tab's click-to-drive line), motion
+(MotionOverlay, the preview and predictive-display nodes).
 """
 
 from .geometry import (

@@ -198,3 +198,20 @@ def test_an_estop_reaches_the_rover_after_what_was_in_flight_and_stops_it(lockst
     assert arrived and not any(np.any(c.wheel_speed) for c in arrived), "nothing moving after the e-stop"
     assert np.linalg.norm(lockstep.sim.world.truth().twist_body[:2]) < 0.01
     assert lockstep.loop.snapshot().phase.value == "estop"
+
+
+def test_serve_with_a_link_delay_predicts_ahead_of_the_delayed_rover(launch, teleop_factory):
+    server = launch("--link-delay", "0.5")
+    try:
+        state = server.wait_state(lambda s: s["phase"] == "idle" and s["truth_pose"] is not None)
+        assert state["link_delay"] == 0.5 and state["backend"]["details"]["link_delay_s"] == 0.5
+        teleop = teleop_factory(server)
+        teleop.take_control()
+        with teleop.hold(vx=0.3):
+            # Driving straight at 0.3 m/s seen through 0.5 s each way: the prediction runs a round
+            # trip (0.3 m) ahead of the delayed odometry once the motion is steady.
+            state = teleop.wait_state(lambda s: s["phase"] == "drive" and s["odometry_pose"]["x"] > 0.3)
+            lead = state["predicted_pose"]["x"] - state["odometry_pose"]["x"]
+            assert lead == pytest.approx(0.3, abs=0.05)
+    finally:
+        server.stop()
