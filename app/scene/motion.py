@@ -11,7 +11,10 @@
   preview starts from the predicted rover, where the command it previews would begin to act.
 
 Built once, updated in place (positions, orientations, points, visibility, label text); nothing
-is re-created per frame. Poses are drawn in the world frame: a pose known in the odom frame is
+is re-created per frame. Each overlay is a frame at its anchor (/predicted at the drawn rover,
+/preview at the predicted rover on a delayed link, else at the drawn rover) with its path and
+ghost fixed in it: while the rover drives on, only the frames move, as the rover's own frame
+does, and the paths are re-sent only when their shape changes. A pose known in the odom frame is
 placed relative to the drawn rover (truth where known, else odometry), so the overlays meet the
 rover however far odometry has drifted. Units: m, rad.
 """
@@ -37,6 +40,7 @@ from .style import (
     LIFT_LINES,
     PREDICTED_COLOUR,
     PREVIEW_COLOUR,
+    PREVIEW_GHOST_HEIGHT,
     PREVIEW_GHOST_OPACITY,
     PREVIEW_PATH_THICKNESS,
     SHADOW_GHOST_WHEEL_WIDTH,
@@ -48,6 +52,9 @@ PREVIEW_RATE_HZ = 10.0
 STOPPED_PHASES = (Phase.ESTOP, Phase.FAULT)
 #: Delays shorter than this [s] draw no predicted rover (it would sit on the rover).
 MIN_DRAWN_DELAY = 1e-3
+#: Changes smaller than this are not sent [m, rad]: far below a pixel, and a steady drive then
+#: moves only the overlays' frames.
+POSE_TOLERANCE = 1e-4
 
 
 def compose(base, poses: np.ndarray) -> np.ndarray:
@@ -71,7 +78,7 @@ def relative(base, poses: np.ndarray) -> np.ndarray:
 
 class MotionOverlay:
     """server: the viser server; geometry: the rover; settings: the app's (the preview's ramps,
-    rate and horizon); base_height [m]: base_link above the ground, the ghosts' height;
+    rate and horizon); base_height [m]: base_link above the ground, the most the ghosts rise;
     preview_period [s]: the least time between two preview computations.
     update(state, ...) from the scene thread; close() removes the nodes."""
 
@@ -93,28 +100,30 @@ class MotionOverlay:
         self._poses_body: np.ndarray | None = None  # the last preview's poses [x, y, yaw], body frame
         self._resteer_s = 0.0
         scene = server.scene
+        # A low slab over the rover's footprint: it marks the pose without hiding the paths.
         size = (
             2.0 * (geometry.half_wheelbase + geometry.wheel_radius),
             2.0 * geometry.half_track + SHADOW_GHOST_WHEEL_WIDTH,
-            base_height,
+            min(base_height, PREVIEW_GHOST_HEIGHT),
         )
-        self.preview_ghost, self.preview_path = self._ghost_and_path("/preview", PREVIEW_COLOUR, size, self._points)
-        self.pause = scene.add_label("/preview/pause", "", anchor="bottom-center", visible=False)
-        self.predicted_ghost, self.predicted_path = self._ghost_and_path("/predicted", PREDICTED_COLOUR, size, PATH_POINTS)
+        self._sent: dict[str, object] = {}  # what was last sent, per item (unchanged values are not re-sent)
+        self._preview = self._ghost_and_path("/preview", PREVIEW_COLOUR, size, self._points)
+        self._predicted = self._ghost_and_path("/predicted", PREDICTED_COLOUR, size, PATH_POINTS)
+        self.pause = scene.add_label("/preview/pause", "", anchor="bottom-center", position=(0.0, 0.0, 0.45), visible=False)
 
     def _ghost_and_path(self, root: str, colour, size, points: int):
+        """A frame at the overlay's anchor, its path and a ghost in the anchor's frame."""
         scene = self._server.scene
-        scene.add_frame(root, show_axes=False)
-        ghost = scene.add_frame(f"{root}/ghost", show_axes=False, visible=False)
+        frame = scene.add_frame(root, show_axes=False, visible=False)
+        ghost = scene.add_frame(f"{root}/ghost", show_axes=False)
         scene.add_box(
             f"{root}/ghost/body", color=colour, dimensions=size, opacity=PREVIEW_GHOST_OPACITY,
             position=(0.0, 0.0, 0.5 * size[2]), cast_shadow=False, receive_shadow=False,
         )
         path = scene.add_line_segments(
-            f"{root}/path", np.zeros((points - 1, 2, 3), dtype=np.float32), colour,
-            thickness=PREVIEW_PATH_THICKNESS, visible=False,
+            f"{root}/path", np.zeros((points - 1, 2, 3), dtype=np.float32), colour, thickness=PREVIEW_PATH_THICKNESS,
         )
-        return ghost, path
+        return frame, ghost, path
 
     # -- update ------------------------------------------------------------------------------
     def update(
@@ -126,16 +135,16 @@ class MotionOverlay:
         drawn = self._drawn_pose(state)
         odometry = np.asarray(state.odometry_pose, dtype=float)
         delayed = state.link_delay is not None and state.link_delay >= MIN_DRAWN_DELAY
-        # The predicted pose and path, placed relative to the drawn rover.
+        # The predicted pose and path in the drawn rover's frame (they are known in odom).
         anchor = drawn
-        predicted_world = None
+        predicted_local = None
         if delayed and state.predicted_pose is not None:
-            predicted = np.asarray(state.predicted_pose, dtype=float)[None, :]
-            anchor = compose(drawn, relative(odometry, predicted))[0]
             path = np.asarray(state.predicted_path, dtype=float)
             if path.shape == (PATH_POINTS, 2):
                 flat = np.column_stack((path, np.zeros(len(path))))
-                predicted_world = compose(drawn, relative(odometry, flat))[:, :2]
+                predicted_local = relative(odometry, flat)
+                predicted_local[-1] = relative(odometry, np.asarray(state.predicted_pose, dtype=float)[None, :])[0]
+                anchor = compose(drawn, predicted_local[-1:])[0]
         request = self._request(state, target_icr, icr_speed)
         now = time.monotonic()
         if request is None:
@@ -151,18 +160,12 @@ class MotionOverlay:
                 self._resteer_s = result.resteer_s
         z = ground_z + LIFT_LINES
         with self._server.atomic():
-            self._draw(self.predicted_ghost, self.predicted_path, anchor if predicted_world is not None else None,
-                       predicted_world, z)
-            if self._poses_body is None:
-                self._draw(self.preview_ghost, self.preview_path, None, None, z)
-                self.pause.visible = False
-            else:
-                world = compose(anchor, self._poses_body)
-                self._draw(self.preview_ghost, self.preview_path, world[-1], world[:, :2], z)
-                paused = self._resteer_s > 0.0
-                if paused:
-                    self.pause.text = f"re-steer {self._resteer_s:.2f} s"
-                    self.pause.position = (float(anchor[0]), float(anchor[1]), z + 0.45)
+            self._draw("predicted", self._predicted, drawn if predicted_local is not None else None, predicted_local, z)
+            self._draw("preview", self._preview, anchor, self._poses_body, z)
+            paused = self._poses_body is not None and self._resteer_s > 0.0
+            if paused and self._changed("pause", round(self._resteer_s, 2)):
+                self.pause.text = f"re-steer {self._resteer_s:.2f} s"
+            if self._changed("pause_visible", paused):
                 self.pause.visible = paused
 
     def close(self) -> None:
@@ -200,18 +203,40 @@ class MotionOverlay:
         index = np.linspace(0, poses.shape[0] - 1, self._points).round().astype(int)
         return poses[index]
 
-    @staticmethod
-    def _draw(ghost: viser.FrameHandle, path: viser.LineSegmentsHandle, pose, points: np.ndarray | None, z: float) -> None:
-        if pose is None or points is None:
-            ghost.visible = False
-            path.visible = False
+    def _changed(self, key: str, value) -> bool:
+        """True (and remember `value`) when it differs from what was last sent under `key`."""
+        if key in self._sent and self._sent[key] == value:
+            return False
+        self._sent[key] = value
+        return True
+
+    def _moved(self, key: str, values: np.ndarray, tolerance: float) -> bool:
+        """True (and remember `values`) when they moved more than `tolerance` since last sent."""
+        last = self._sent.get(key)
+        if isinstance(last, np.ndarray) and last.shape == values.shape and float(np.max(np.abs(values - last))) <= tolerance:
+            return False
+        self._sent[key] = values.copy()
+        return True
+
+    def _draw(self, key: str, nodes, base, poses: np.ndarray | None, z: float) -> None:
+        """Show the overlay `nodes` (frame, ghost, path) with its frame at `base` (x, y, yaw,
+        world) and its path through `poses` (N, 3) in base's frame, the ghost at the last one;
+        hide it for base or poses None. Only what changed is sent: while the rover drives on,
+        the frame moves and the path, fixed in it, stays."""
+        frame, ghost, path = nodes
+        shown = base is not None and poses is not None
+        if self._changed(f"{key}_visible", shown):
+            frame.visible = shown
+        if not shown:
             return
-        ghost.position = (float(pose[0]), float(pose[1]), z)
-        ghost.wxyz = quat_from_rpy(0.0, 0.0, float(pose[2]))
-        segments = np.empty((points.shape[0] - 1, 2, 3), dtype=np.float32)
-        segments[:, 0, :2] = points[:-1]
-        segments[:, 1, :2] = points[1:]
-        segments[:, :, 2] = z
-        path.points = segments
-        ghost.visible = True
-        path.visible = True
+        if self._moved(f"{key}_base", np.array([base[0], base[1], z, base[2]]), POSE_TOLERANCE):
+            frame.position = (float(base[0]), float(base[1]), z)
+            frame.wxyz = quat_from_rpy(0.0, 0.0, float(base[2]))
+        if self._moved(f"{key}_poses", poses, POSE_TOLERANCE):
+            end = poses[-1]
+            ghost.position = (float(end[0]), float(end[1]), 0.0)
+            ghost.wxyz = quat_from_rpy(0.0, 0.0, float(end[2]))
+            segments = np.zeros((poses.shape[0] - 1, 2, 3), dtype=np.float32)
+            segments[:, 0, :2] = poses[:-1, :2]
+            segments[:, 1, :2] = poses[1:, :2]
+            path.points = segments

@@ -34,11 +34,12 @@ SHADOW_GHOST_WHEEL_WIDTH = 0.1  # [m], added to the track for the box width
 SHADOW_AXES_LENGTH = 0.3  # [m]
 #: The motion preview (app.scene.motion): the ghost where the held command takes the rover at
 #: the horizon and its path; the predicted rover on a delayed link and its path from the
-#: delayed one. Ghosts are boxes like the shadow's.
+#: delayed one. Ghosts are low slabs over the rover's footprint.
 PREVIEW_COLOUR = (0, 150, 220)
 PREDICTED_COLOUR = (240, 150, 0)
-PREVIEW_GHOST_OPACITY = 0.28
-PREVIEW_PATH_THICKNESS = 0.025
+PREVIEW_GHOST_OPACITY = 0.45
+PREVIEW_GHOST_HEIGHT = 0.06  # [m]
+PREVIEW_PATH_THICKNESS = 0.03
 ICR_MARKER_RADIUS = 0.05
 #: Height of the ball above an ICR marker's ground point [m].
 ICR_PIN_HEIGHT = 0.25
