@@ -347,6 +347,15 @@ class Settings(BaseSettings):
         return tuple(sources)
 
     @model_validator(mode="after")
+    def _link_delay_for_the_simulator(self) -> Settings:
+        if self.sim.link_delay_s > 0.0 and self.rover.backend != "sim":
+            raise ValueError(
+                "link_delay_s delays the link to the simulator; the real rover's delay is measured on its link: "
+                "drop --link-delay or use --backend sim"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _wheel_set_of_the_setup(self) -> Settings:
         fixed = SETUP_WHEEL_SET.get(self.sim.soil)
         if self.rover.wheel_set is None:

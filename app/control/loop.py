@@ -12,7 +12,9 @@ time.monotonic() [s] unless named otherwise.
 One tick (`_tick_once`), in order: apply the queued requests; take the operator inputs and the
 e-stop latch at one instant; reset or clear when asked; read telemetry and health and update the
 estimate (estimator.py); hold the safe state on an e-stop or a fault, else step the controller
-on the target the safety gate admits; send under the send lock; publish (publishing.py).
+on the target the safety gate admits; send under the send lock; note the command sent and
+predict where the rover will be when it takes effect, over a delayed link (prediction.py);
+publish (publishing.py).
 - watchdog: a drive request lives `duration` seconds (default the watchdog period); after that
   the target is zero and the ramp decelerates the rover;
 - e-stop and faults: see safety.py; the reason is in RoverState.message.

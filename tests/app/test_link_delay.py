@@ -215,3 +215,11 @@ def test_serve_with_a_link_delay_predicts_ahead_of_the_delayed_rover(launch, tel
             assert lead == pytest.approx(0.3, abs=0.05)
     finally:
         server.stop()
+
+
+def test_a_link_delay_is_for_the_simulator_only():
+    with pytest.raises(ValueError, match="link_delay_s delays the link to the simulator"):
+        Settings(backend="rover", link_delay_s=1.0)
+    with pytest.raises(ValueError, match="link_delay_s"):
+        Settings(link_delay_s=-0.5)
+    assert Settings(link_delay_s=1.3).sim.link_delay_s == 1.3
