@@ -76,8 +76,9 @@ class RoverState:
     #: (app.control.prediction); the odometry pose itself on a link without delay. None: unknown.
     predicted_pose: tuple[float, float, float] | None = None
     #: (x, y) points [m], odom frame, from the newest telemetry's pose to predicted_pose, for
-    #: drawing (not in the API).
-    predicted_path: tuple[tuple[float, float], ...] = ()
+    #: drawing: not in the API nor the recordings, and not compared (states that differ only in
+    #: it are equal).
+    predicted_path: tuple[tuple[float, float], ...] = dataclasses.field(default=(), compare=False)
     #: The link's one-way delay [s] the prediction used (BackendHealth.link_delay); None: unknown.
     link_delay: float | None = None
 

@@ -88,6 +88,7 @@ class StateEncoders:
                 "trace_epoch": int(state.trace_epoch),
                 "command": _twist_json(state.command),
                 "twist": _twist_json(state.twist),
+                "link_delay": finite(state.link_delay),
             }
         )
         yield "/archimede/icr", _dumps(
@@ -131,6 +132,7 @@ class StateEncoders:
                 "rover_odometry": _pose2_json(state.rover_odometry_pose),
                 "truth": _pose3_json(state.truth_pose),
                 "shadow": _pose3_json(shadow),
+                "predicted": _pose2_json(state.predicted_pose),
                 "distance_travelled": finite(state.distance_travelled),
             }
         )

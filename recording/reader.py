@@ -37,7 +37,9 @@ class RecordingData:
     command, twist, twist_estimate (N, 3) [vx m/s, vy m/s, wz rad/s]; icr_commanded, icr (N, 2)
     [m] (NaN at infinity); odometry_pose, rover_odometry_pose (N, 3) (x, y, yaw) (NaN when
     absent); truth_pose, shadow_pose (N, 6) (x, y, z, roll, pitch, yaw) (NaN when absent);
-    distance_travelled (N,) [m]; odometry_error (N,) [m] (NaN without truth);
+    distance_travelled (N,) [m]; odometry_error (N,) [m] (NaN without truth); predicted_pose (N, 3)
+    (x, y, yaw) and link_delay (N,) [s] (NaN when absent, as in recordings made before they were
+    recorded);
     steer, steer_goal, steer_min, steer_max, wheel_angle [rad], wheel_speed, speed_goal [rad/s]
     (N, 4); residual (N, 4) [m/s]; wheel_names; backend: list of dicts.
     meta: the session metadata; truncated: the file ended early (crash) and was read up to its
@@ -78,6 +80,8 @@ class RecordingData:
     residual: np.ndarray
     wheel_names: list[tuple[str, ...]]
     backend: list[dict]
+    predicted_pose: np.ndarray | None = None
+    link_delay: np.ndarray | None = None
     _none_masks: dict = dataclasses.field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
@@ -149,6 +153,8 @@ class RecordingData:
             odometry_error=None if none["odometry_error"][i] else float(self.odometry_error[i]),
             trace_epoch=int(self.trace_epoch[i]),
             message=self.message[i],
+            predicted_pose=None if self.predicted_pose is None else optional(self.predicted_pose, "predicted_pose"),
+            link_delay=None if self.link_delay is None or none["link_delay"][i] else float(self.link_delay[i]),
         )
 
     def states(self) -> list[RoverState]:
@@ -239,6 +245,8 @@ def _build(path: Path, meta: dict, truncated: bool, dropped: int | None, rows: l
     pose_keys = ("x", "y", "z", "roll", "pitch", "yaw")
     truth, truth_none = points([p["truth"] for p in poses], pose_keys)
     shadow, _ = points([p["shadow"] for p in poses], pose_keys)
+    predicted, predicted_none = points([p.get("predicted") for p in poses], ("x", "y", "yaw"))
+    delays = [d.get("link_delay") for d in drive]
     odometry_error = np.array([_nan_if_none(r["odometry_error"]) for r in resid], dtype=float).reshape(n)
     residual = np.array([[_nan_if_none(v) for v in r["residual"]] for r in resid], dtype=float).reshape(n, -1) if n else np.zeros((0, 4))
     return RecordingData(
@@ -276,7 +284,11 @@ def _build(path: Path, meta: dict, truncated: bool, dropped: int | None, rows: l
         residual=residual,
         wheel_names=[tuple(w["name"] for w in ws) for ws in wheels],
         backend=[r["/archimede/link"] for r in rows],
+        predicted_pose=predicted,
+        link_delay=np.array([_nan_if_none(v) for v in delays], dtype=float).reshape(n),
         _none_masks={
+            "predicted_pose": predicted_none,
+            "link_delay": np.array([v is None for v in delays], dtype=bool).reshape(n),
             "icr_commanded": icr_commanded_none,
             "icr": icr_none,
             "truth_pose": truth_none,

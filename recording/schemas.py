@@ -164,6 +164,7 @@ PROJECT_CHANNELS: dict[str, tuple[str, dict]] = {
                 "trace_epoch": {"type": "integer", "description": "increments when traces are cleared"},
                 "command": _TWIST,
                 "twist": _TWIST,
+                "link_delay": _number("one-way delay of the link to the rover [s], null when unknown"),
             },
             "drive mode, phase and command",
         ),
@@ -203,6 +204,9 @@ PROJECT_CHANNELS: dict[str, tuple[str, dict]] = {
                 "rover_odometry": _object(_POSE2, "the rover's own odometry", nullable=True),
                 "truth": _object(_POSE3, "ground truth, world frame", nullable=True),
                 "shadow": _object(_POSE3, "the shadow simulation's truth", nullable=True),
+                "predicted": _object(
+                    _POSE2, "where the rover will be when a command sent now takes effect (odom frame)", nullable=True
+                ),
                 "distance_travelled": _number("along the truth path (odometry without truth) [m]"),
             },
             "poses in the world frame",

@@ -9,7 +9,7 @@ arcs) through the twists of those commands, each for the interval until the next
 
 The commands sent are kept in a ring of preallocated rows, written twice (at i and i + capacity)
 so the newest rows are always one contiguous view; a tick allocates only the few small arrays of
-the integration, over the rows in the window (about 0.14 ms a tick at 1.3 s each way, measured
+the integration, over the rows in the window (about 0.1 ms a tick at 1.3 s each way, measured
 on the 2-core machine; nothing without a delay, where the prediction is the odometry pose). Times are the loop's clock [s]; poses (x [m],
 y [m], yaw [rad]) in the odom frame; twists [vx m/s, vy m/s, wz rad/s].
 """

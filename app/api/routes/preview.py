@@ -24,7 +24,6 @@ router = APIRouter(prefix="/api", tags=["kinematics"])
         "scaled to the operator's speed limits, projected and desaturated in the mode, after the re-steer "
         f"pause when the wheels must re-steer first; nothing moves. {DISC_RULE}."
     ),
-    responses={422: {"description": "A value out of range or unknown, named in the detail"}},
 )
 def get_preview(
     control: Control,
