@@ -1,9 +1,10 @@
 """A delayed link (backend.delay.DelayedBackend) and the predictive display (RoverState.predicted_pose).
 
-The end-to-end tests step everything in lockstep on simulated time: a real PyBullet SimWorld,
-the DelayedBackend pumped by hand and the real ControlLoop stepped by hand (ControlLoop.step), all
-on one clock that is the simulation's. Nothing waits on the wall clock, so the run is the same on
-a loaded machine as on an idle one.
+The lockstep tests step everything on simulated time: a real PyBullet SimWorld, the
+DelayedBackend pumped by hand and the real ControlLoop stepped by hand (ControlLoop.step), all on
+one clock that is the simulation's. Nothing waits on the wall clock, so the run is the same on a
+loaded machine as on an idle one. One more test runs `archimede serve --link-delay` for real and
+checks the lead of the prediction in its published state, with a loose bound.
 """
 
 from __future__ import annotations
