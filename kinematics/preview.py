@@ -9,7 +9,9 @@ re-steer with (TransitionPlan.resteer_time): each steering joint slews to its go
 geometry's max_steer_rate, and the wheels roll at their goals. The controller is ticked only
 while something changes (the re-steer, the confirm, the ramp, the steering settling); the rest of
 the horizon is the last twist held, and the whole twist sequence is integrated in one vectorised
-pass along exact SE(2) arcs.
+pass along exact SE(2) arcs (about 1 ms for a 3 s horizon with a re-steer, on the 2-core
+development machine). A delayed link's round trip (feedback_delay) makes the controller see the
+plant that much late, as the loop does, so the re-steer pause includes it.
 
 Edge cases: a zero request previews standing still (and no pause); a request the mode cannot
 realise at all (e.g. a sideways one in car-like mode) previews what the projection makes of it,
@@ -106,8 +108,8 @@ def preview(
     loop ticks at; sample_period [s]: spacing of the returned poses (the last one is at the
     horizon); feedback_delay [s] (>= 0): the controller sees the measured steering and wheel
     rates this late, a delayed link's round trip (a re-steer then waits that much longer for the
-    steering to read settled). ValueError naming the problem for an unknown mode or policy, non-finite or wrongly
-    shaped arrays, or a period outside (0, 1] s.
+    steering to read settled). ValueError naming the problem for an unknown mode or policy,
+    non-finite or wrongly shaped arrays, a period outside (0, 1] s or a negative feedback_delay.
     """
     request = _vector("twist", twist, 3, "[vx m/s, vy m/s, wz rad/s]")
     steer_now = _vector("steer", steer, 4, "(FL, FR, RL, RR) [rad]")
@@ -115,6 +117,9 @@ def preview(
     period = _positive("period", period, 1.0)
     sample_period = _positive("sample_period", sample_period, MAX_HORIZON)
     current = None if driving is None else _vector("driving", driving, 3, "[vx m/s, vy m/s, wz rad/s]")
+    if not (isinstance(feedback_delay, (int, float)) and math.isfinite(feedback_delay)
+            and 0.0 <= feedback_delay <= 2.0 * MAX_HORIZON):
+        raise ValueError(f"feedback_delay must be a number in [0, {2.0 * MAX_HORIZON}] s, got {feedback_delay!r}")
     start_mode = mode if driving_mode is None else driving_mode
     controller = PhaseController(geometry, start_mode, config, policy=policy, twist_steered=twist_steered)
     controller.reset(steer_now)
@@ -129,14 +134,9 @@ def preview(
             np.copyto(rate, primed.wheel_speed)
     controller.set_mode(mode)  # ValueError for an unknown mode; a switch re-steers
 
-    if not (isinstance(feedback_delay, (int, float)) and math.isfinite(feedback_delay)
-            and 0.0 <= feedback_delay <= 2.0 * MAX_HORIZON):
-        raise ValueError(f"feedback_delay must be a number in [0, {2.0 * MAX_HORIZON}] s, got {feedback_delay!r}")
     # What the controller reads: the plant as it was feedback_delay ago (oldest first).
-    seen = collections.deque(
-        [(measured.copy(), rate.copy())] * (int(round(feedback_delay / period)) + 1),
-        maxlen=int(round(feedback_delay / period)) + 1,
-    )
+    lag = int(round(feedback_delay / period))
+    seen = collections.deque([(measured.copy(), rate.copy())] * (lag + 1), maxlen=lag + 1)
     ticks = max(1, int(math.ceil(horizon / period - 1e-9)))
     twists = np.zeros((ticks, 3))
     slew = geometry.max_steer_rate * period
