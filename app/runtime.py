@@ -38,6 +38,7 @@ from .gui.whatif import WhatIfPanel
 from .port import ControlPort
 from .replay import Replay, ReplayPort, ReplayReadOnly
 from .scene import RoverScene
+from .scene.motion import MotionOverlay
 from .settings import Settings
 from .sim_geometry import GeometryRefused, UrdfFiles, moving_problem, refusal, start_sim
 from .viser_private import start_private_viser
@@ -122,6 +123,7 @@ class Runtime:
         self.viser_port: int | None = None
         self.viser_secret: str | None = None  # the relay's pass to the private viser port
         self.scene: RoverScene | None = None
+        self.motion: MotionOverlay | None = None
         self.gui: RoverGui | None = None
         self.whatif: WhatIfPanel | None = None
         # Held by the scene thread for each update and by apply_geometry while it swaps the scene.
@@ -166,6 +168,7 @@ class Runtime:
             self.scene = RoverScene(self.viser, self.geometry, urdf_path(self.settings.rover.wheel_set), self.port)
             sim = self.settings.rover.backend == "sim"
             self.whatif = WhatIfPanel(self.viser, self.port, self.geometry, apply=self.apply_geometry if sim else None)
+            self.motion = MotionOverlay(self.viser, self.geometry, self.settings, self.scene.base_height)
             self._scene_thread = threading.Thread(target=self._scene_loop, name="viser-scene", daemon=True)
             self._scene_thread.start()
         except BaseException:
@@ -181,7 +184,7 @@ class Runtime:
             self._scene_thread.join(timeout=1.0)
             self._scene_thread = None
         _quietly(self.close_replay, "close_replay")
-        for name in ("whatif", "scene", "gui"):
+        for name in ("motion", "whatif", "scene", "gui"):
             part = getattr(self, name)
             if part is not None:
                 _quietly(part.close, f"{name}.close")
@@ -230,6 +233,8 @@ class Runtime:
             with self._scene_lock:
                 _quietly(self.scene.close, "scene.close")
                 self.scene = RoverScene(self.viser, geometry, urdf, self.port)
+                _quietly(self.motion.close, "motion.close")
+                self.motion = MotionOverlay(self.viser, geometry, self.settings, self.scene.base_height)
             self.whatif.set_geometry(geometry)
             log.info("simulated rover restarted with an edited geometry by %s: %s", source, geometry.describe())
 
@@ -336,7 +341,9 @@ class Runtime:
             try:
                 state = self._scene_state()
                 with self._scene_lock:
-                    self.scene.update(state)
+                    scene, motion = self.scene, self.motion
+                    scene.update(state)
+                    motion.update(state, float(scene.ground_frame.origin[2]), scene.target_icr, scene.icr_speed)
                 self.gui.update(state)
                 self.whatif.update(state)
                 failures = 0

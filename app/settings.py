@@ -32,9 +32,11 @@ from pydantic_settings import (
 )
 
 from app.guard import normalize_host, normalize_origin
+from backend.delay import MAX_DELAY as MAX_LINK_DELAY
 from description.robot import WHEEL_SETS
 from description.terrain import TERRAIN_KINDS
 from kinematics import DRIVE_MODES, POLICIES, ControllerConfig, check_mode, check_policy
+from kinematics.preview import MAX_HORIZON as MAX_PREVIEW_HORIZON
 from sim.soil_file import load_soil_file
 from sim.soils import GROUNDS, SETUPS
 
@@ -189,6 +191,10 @@ class ControlSettings(_Group):
         "cmd_vel): fastest wheel speed over the ground while its wheels turn [m/s]",
     )
 
+    preview_horizon_s: float = Field(
+        3.0, gt=0.0, le=MAX_PREVIEW_HORIZON, description="How far ahead the motion preview looks [s]"
+    )
+
     @model_validator(mode="after")
     def _consistent_timing(self) -> ControlSettings:
         if self.watchdog_s >= self.lease_timeout_s:
@@ -261,6 +267,13 @@ class SimSettings(_Group):
     soil_file: Annotated[Path | None, AfterValidator(_readable_soil_file), Flag("--soil-file", "FILE")] = Field(
         None,
         description="Simulated ground from a soil file (TOML, see `archimede soil show tephra`) instead of --soil",
+    )
+    link_delay_s: Annotated[float, Flag("--link-delay", "SECONDS")] = Field(
+        0.0,
+        ge=0.0,
+        le=MAX_LINK_DELAY,
+        description="Delay each way between the app and the simulator, a slow link such as the Moon's (about "
+        "1.3 s) [s]; 0: none",
     )
 
     @model_validator(mode="after")
@@ -355,6 +368,15 @@ class Settings(BaseSettings):
                 raise ValueError(f"config file {str(path)!r} does not exist; pass an existing TOML file")
             sources.append(_Nested(settings_cls, TomlConfigSettingsSource(settings_cls, toml_file=path)))
         return tuple(sources)
+
+    @model_validator(mode="after")
+    def _link_delay_for_the_simulator(self) -> Settings:
+        if self.sim.link_delay_s > 0.0 and self.rover.backend != "sim":
+            raise ValueError(
+                "link_delay_s delays the link to the simulator; the real rover's delay is measured on its link: "
+                "drop --link-delay or use --backend sim"
+            )
+        return self
 
     @model_validator(mode="after")
     def _wheel_set_of_the_setup(self) -> Settings:

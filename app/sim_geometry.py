@@ -28,7 +28,7 @@ from backend.state import Phase, RoverState
 from description.robot import generate_urdf
 from kinematics import RoverGeometry
 
-from .backends import make_sim
+from .backends import make_sim_backend
 from .settings import Settings
 
 log = logging.getLogger(__name__)
@@ -89,7 +89,7 @@ class UrdfFiles:
 
 def start_sim(settings: Settings, geometry: RoverGeometry, urdf: Path) -> Backend:
     """The simulation of `settings` with the edited rover, started (blocks while PyBullet loads)."""
-    backend = make_sim(settings, geometry=geometry, urdf=str(urdf))
+    backend = make_sim_backend(settings, geometry=geometry, urdf=str(urdf))
     try:
         backend.start()
     except BaseException:

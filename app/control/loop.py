@@ -12,7 +12,9 @@ time.monotonic() [s] unless named otherwise.
 One tick (`_tick_once`), in order: apply the queued requests; take the operator inputs and the
 e-stop latch at one instant; reset or clear when asked; read telemetry and health and update the
 estimate (estimator.py); hold the safe state on an e-stop or a fault, else step the controller
-on the target the safety gate admits; send under the send lock; publish (publishing.py).
+on the target the safety gate admits; send under the send lock; note the command sent and
+predict where the rover will be when it takes effect, over a delayed link (prediction.py);
+publish (publishing.py).
 - watchdog: a drive request lives `duration` seconds (default the watchdog period); after that
   the target is zero and the ramp decelerates the rover;
 - e-stop and faults: see safety.py; the reason is in RoverState.message.
@@ -37,6 +39,7 @@ import numpy as np
 from app.lease import Lease
 from app.settings import Settings
 from backend.state import Phase, RoverState
+from backend.delay import MAX_DELAY
 from backend.interface import Backend, BackendHealth, SteeringCommand, WheelCommand
 from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, get_mode
 
@@ -44,6 +47,7 @@ from .diagnostics import Diagnostics
 from .estimator import Estimator
 from .inputs import OperatorInputs, check_duration, check_speed_limits, checked_pose, finite_twist, twist_from_icr
 from .mailbox import ARM, RELEASE, Mailbox, Request
+from .prediction import Predictor
 from .publishing import Publisher, triple
 from .safety import EStopLatched, SafetyGate, fault_reason
 from .schedule import TickClock
@@ -87,6 +91,7 @@ class ControlLoop:
         self._controller = PhaseController(geometry, settings.control.mode, settings.control.controller_config(), policy=settings.control.policy)
         self._out: ControlOutput = self._controller.output()  # this tick's goals
         self._estimator = Estimator(geometry, self._period, self._t0, settings.traces.trace_capacity, settings.traces.trace_rate_hz)
+        self._predictor = Predictor(self._period, MAX_DELAY)
         self._health: BackendHealth | None = None
         self._phase = Phase.FAULT
         self._message = "waiting for telemetry"
@@ -371,6 +376,25 @@ class ControlLoop:
             self._diagnostics.overruns += schedule.advance()
             stop_event.wait(schedule.remaining())
 
+    def step(self) -> None:
+        """Run one tick now, on the caller's thread, for a loop that is not started: a script
+        steps it in lockstep with a simulation it steps itself, on a clock it moves (the one
+        given at construction). The tick is the loop thread's (hooks and listeners included).
+        RuntimeError once start() has been called."""
+        if self._thread is not None:
+            raise RuntimeError("step() is for a loop that is not started; this one runs its own thread")
+        self._gate.open_sends(threading.current_thread())
+        start = self._clock()
+        try:
+            notify = self._tick_once(start)
+        except Exception as exc:
+            notify = False
+            self._on_error(exc)
+        self._publisher.call_hooks()
+        self._diagnostics.record(0.0, self._clock() - start)
+        if notify:
+            self._publisher.notify()
+
     def _on_error(self, exc: Exception) -> None:
         log.exception("control tick failed; stopping the rover")
         self._diagnostics.errors += 1
@@ -418,6 +442,9 @@ class ControlLoop:
             self._phase = _PHASES[self._out.phase]
 
         self._gate.send(estop_generation, lambda overtaken, source: self._command(overtaken, source, now))
+        self._predictor.record(now, self._out.twist)
+        delay = None if health.link_delay is None else min(health.link_delay, MAX_DELAY)
+        self._predictor.predict(now, self._estimator.pose, self._estimator.telemetry_age, delay)
 
         self._publish(now)
         picked_up = inputs.request_seq != self._request_seq_seen
@@ -445,6 +472,7 @@ class ControlLoop:
     def _apply_reset(self, pose: tuple[float, float, float] | None, now: float) -> None:
         self._backend.reset(pose)
         self._estimator.reset(pose, now)
+        self._predictor.clear()
         self._controller.halt()
         self._out = self._controller.output()
 
@@ -470,4 +498,5 @@ class ControlLoop:
             health=self._health,
             message=self._message,
             lease=self._lease.holder(now),
+            predictor=self._predictor,
         )

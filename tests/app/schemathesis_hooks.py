@@ -1,7 +1,7 @@
 """Schemathesis hooks for test_openapi_contract (loaded by the CLI from SCHEMATHESIS_HOOKS).
 
 One rule of the API cannot be written in JSON Schema: |(vx, vy)| <= API_MAX_LINEAR_SPEED on
-POST /api/command and POST /api/solve is a disc, and the schema can only bound vx and vy each
+POST /api/command and POST /api/solve (in the body) and GET /api/preview (in the query) is a disc, and the schema can only bound vx and vy each
 on its own (the disc's bounding square). The models' descriptions state the rule (DISC_RULE). A
 schema-valid pair outside the disc is refused with the documented 422, which schemathesis'
 positive_data_acceptance check (ST202) would report. Only that failure is dropped, and only when
@@ -24,7 +24,7 @@ from app.settings import API_MAX_LINEAR_SPEED
 from app.whatif import check_steer_limits_deg
 
 #: The operations whose body carries vx and vy under the disc rule.
-DISC_OPERATIONS = frozenset({("POST", "/api/command"), ("POST", "/api/solve")})
+DISC_OPERATIONS = frozenset({("POST", "/api/command"), ("POST", "/api/solve"), ("GET", "/api/preview")})
 #: The operations whose body carries steering ranges under the range rule.
 RANGE_OPERATIONS = frozenset({("POST", "/api/regions"), ("POST", "/api/geometry")})
 #: Code of schemathesis' "schema-valid request rejected" failure.
@@ -32,7 +32,7 @@ POSITIVE_DATA_REJECTED = "ST202"
 
 
 def outside_disc(body: object) -> bool:
-    """The body is a JSON object whose vx and vy are numbers with |(vx, vy)| over the bound."""
+    """The body (or query) is a JSON object whose vx and vy are numbers with |(vx, vy)| over the bound."""
     if not isinstance(body, dict):
         return False
     vx, vy = body.get("vx", 0.0), body.get("vy", 0.0)
@@ -59,6 +59,6 @@ def filter_failure(context, failure, case, response) -> bool:
     if getattr(failure, "code", None) != POSITIVE_DATA_REJECTED or response.status_code != 422:
         return True
     operation = (case.method.upper(), case.operation.path)
-    disc_refusal = operation in DISC_OPERATIONS and outside_disc(case.body)
+    disc_refusal = operation in DISC_OPERATIONS and (outside_disc(case.body) or outside_disc(case.query))
     range_refusal = operation in RANGE_OPERATIONS and ranges_refused(case.body)
     return not (disc_refusal or range_refusal)
