@@ -19,12 +19,10 @@ publish (publishing.py).
   the target is zero and the ramp decelerates the rover;
 - e-stop and faults: see safety.py; the reason is in RoverState.message.
 
-Commands: WheelCommand.mode is the mode the goals were solved in (PhaseController.goal_mode), not
-the one asked for: the old mode while decelerating before a switch. A backend whose rover steers
-itself from the twist (BackendHealth.steering is BODY_TWIST) gets re-steers at creep speed
-(settings.control.creep_speed) instead of zeros; the loop reads that from backend.health() every
-tick. The full backend.status() (terrain, soil, shadow, diagnostics) is read only when a
-RoverState is built (publishing.py): at the rate the state stream and the tick hooks ask.
+WheelCommand.mode is the goals' mode (PhaseController.goal_mode): the old one while decelerating
+before a switch. A rover that steers itself from the twist (health().steering BODY_TWIST, read
+every tick) re-steers at settings.control.creep_speed instead of zeros. The full status() is
+read only when a RoverState is built (publishing.py), at the rate its readers ask.
 """
 
 from __future__ import annotations
