@@ -45,7 +45,7 @@ class FoxgloveBridge:
         """Start everything; on a failure stop what had started and raise (OSError: port busy)."""
         try:
             self.feed.start()
-            self.control.add_tick_hook(self.feed.offer, wanted=self.feed.due)
+            self.control.add_tick_hook(self._offer, wanted=self.feed.due)
             sock = self._sock or bind_socket(self.settings.server.host, self.settings.foxglove.foxglove_port)
             self.relay = RelayServer(self._guarded_relay, sock)
             self.relay.start()
@@ -57,8 +57,15 @@ class FoxgloveBridge:
         """Idempotent; every step runs."""
         if self.relay is not None:
             self.relay.stop()
-        self.control.remove_tick_hook(self.feed.offer)
+        self.control.remove_tick_hook(self._offer)
         self.feed.stop()
+
+    def _offer(self, state) -> None:
+        # The simulated rover can be restarted with an edited geometry (POST /api/geometry).
+        geometry = self.control.geometry
+        if geometry is not self.feed.geometry:
+            self.feed.use_geometry(geometry)
+        self.feed.offer(state)
 
     def _guarded_relay(self, bound_port: int) -> HostOriginGuard:
         server = self.settings.server

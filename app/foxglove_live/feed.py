@@ -48,9 +48,11 @@ class LiveFeed:
             raise ValueError(f"rate_hz must be a positive number [Hz], got {rate_hz!r}")
         self._period = 1.0 / rate_hz
         self._name = name
+        self.geometry = geometry
         self._encoders = StateEncoders(geometry)
         self._scene = SceneStream(geometry)
         self._description = robot_description(geometry)
+        self._new_geometry: RoverGeometry | None = None  # set by use_geometry, taken by the feed thread
         self._describe = threading.Event()  # a client subscribed to /robot_description
         self._redraw = threading.Event()  # a client subscribed to /archimede/regions
         self._context = foxglove.Context()  # our channels only, not the SDK's global ones
@@ -99,6 +101,13 @@ class LiveFeed:
         """The tick hook's `wanted`: True once per publishing period."""
         return time.monotonic() >= self._next_due
 
+    def use_geometry(self, geometry: RoverGeometry) -> None:
+        """Draw and describe a rover of `geometry` from the next state on (the simulated rover
+        was restarted with an edited geometry); every subscriber gets the new picture and URDF."""
+        self.geometry = geometry
+        self._new_geometry = geometry
+        self._wake.set()
+
     def offer(self, state: RoverState) -> None:
         """The tick hook: keep `state` as the latest and wake the publishing thread."""
         self._latest = state
@@ -112,6 +121,12 @@ class LiveFeed:
             self._wake.clear()
             if self._stop.is_set():
                 break
+            geometry, self._new_geometry = self._new_geometry, None
+            if geometry is not None:
+                self._encoders = StateEncoders(geometry)
+                self._scene = SceneStream(geometry)
+                self._description = robot_description(geometry)
+                self._describe.set()
             if self._describe.is_set():
                 self._describe.clear()
                 self._channels[ROBOT_DESCRIPTION_TOPIC].log(self._description, log_time=time.time_ns())

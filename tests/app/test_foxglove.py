@@ -31,6 +31,7 @@ from mcap_ros2._dynamic import generate_dynamic
 from websockets.exceptions import InvalidStatus
 
 from description.drawing import RegionMesh, region_parts
+from app.whatif import whatif_geometry
 from description.robot import generate_urdf
 from kinematics import RoverGeometry
 from recording.schemas import channel_specs
@@ -432,6 +433,36 @@ def test_the_robot_description_is_the_urdf_on_the_tf_frames(fox, client_factory)
     assert root == "base_link" and transforms["base_link"] == "world"
     assert "world" not in links  # tf's parent is not a link of the robot
     assert set(decoded["/archimede/joint_states"].name) <= movable
+
+
+def test_an_edited_rover_applied_to_the_simulation_is_the_one_foxglove_shows(launch, client_factory):
+    """After POST /api/geometry restarts the simulated rover, /robot_description and the URL carry
+    the edited rover's URDF, to a client subscribed before the change and to a new one."""
+    edited = {"steer_limits_deg": [[-45.0, 45.0]] * 4, "lx": 0.5, "ly": 0.3}
+    server = launch("--foxglove-port", "0")
+    try:
+        before = client_factory(server)
+        before.subscribe({1: "/robot_description"})
+
+        def next_urdf(client: FoxgloveClient) -> str:
+            channel = client.channels["/robot_description"]
+            _, _, payload = client.data()
+            return generate_dynamic(channel["schemaName"], channel["schema"])[channel["schemaName"]](payload).data
+
+        assert next_urdf(before) == generate_urdf(RoverGeometry.archimede())
+        with server.client() as http:
+            assert http.post("api/geometry", json=edited).status_code == 200
+            served = http.get("api/robot_description").text
+        base = RoverGeometry.archimede()
+        assert served == generate_urdf(whatif_geometry(base, edited["steer_limits_deg"], edited["lx"], edited["ly"]))
+        end = time.monotonic() + DEADLINE
+        while (urdf := next_urdf(before)) != served:
+            assert time.monotonic() < end, "the subscribed client never got the edited rover's URDF"
+        after = client_factory(server)
+        after.subscribe({1: "/robot_description"})
+        assert next_urdf(after) == served == urdf
+    finally:
+        server.stop()
 
 
 def test_the_urdf_is_served_at_a_url_behind_the_guard(fox):
