@@ -200,7 +200,9 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
         table, code, name, size = _PREPARED[mode, geometry, policy]
     except (KeyError, TypeError):
         table = None
-    if table is not None and (type(twist) is _NDARRAY or type(twist) in _SEQUENCES):
+    # (An array is looked at only when it holds three numbers: tolist() of a batch would cost
+    # more than solving it.)
+    if table is not None and ((type(twist) is _NDARRAY and twist.size == 3) or type(twist) in _SEQUENCES):
         buffer = _empty(size)
         try:
             vx, vy, wz = twist.tolist() if type(twist) is _NDARRAY else twist
