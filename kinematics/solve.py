@@ -260,9 +260,11 @@ def _prepare(mode, geometry: RoverGeometry | None, policy: str) -> tuple[np.ndar
 
 
 #: A batch of at least this many rows is split into one slice per core, solved on threads at
-#: once: rows are independent and the compiled kernel releases the GIL. Below it a thread
-#: hand-off costs more than it saves (a 4096-row batch takes about 0.7 ms on one core).
-PARALLEL_ROWS = 4_096
+#: once (the caller's thread takes the last slice): rows are independent and the compiled
+#: kernel releases the GIL. Measured on 2 cores (archimede bench kinematics): 1000 rows went
+#: from 6.4x to 7.9x WPILib's per-call rate split in two; below ~500 rows (~80 us of work) a
+#: thread hand-off costs more than it saves.
+PARALLEL_ROWS = 512
 #: Most threads one batch uses.
 MAX_THREADS = 4
 _POOL: concurrent.futures.ThreadPoolExecutor | None = None
