@@ -197,7 +197,10 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     # (four), or a NaN the kernel finds sends the call the general way below, which validates
     # everything and names what is wrong.
     try:
-        table, code, name, size = _PREPARED[mode, geometry, policy]
+        if geometry is None and policy == "paper":  # the common call: a lookup by the mode alone
+            table, code, name, size = _PREPARED_DEFAULT[mode]
+        else:
+            table, code, name, size = _PREPARED[mode, geometry, policy]
     except (KeyError, TypeError):
         table = None
     # (An array is looked at only when it holds three numbers: tolist() of a batch would cost
@@ -240,6 +243,8 @@ _SEQUENCES = (list, tuple)
 #: single-call buffer length), for arguments that passed validation; cleared when it grows
 #: past _PREPARED_MAX.
 _PREPARED: dict = {}
+#: The same for the default geometry and policy, by mode alone.
+_PREPARED_DEFAULT: dict = {}
 _PREPARED_MAX = 64
 
 
@@ -254,6 +259,10 @@ def _prepare(mode, geometry: RoverGeometry | None, policy: str) -> tuple[np.ndar
         if len(_PREPARED) >= _PREPARED_MAX:
             _PREPARED.clear()
         _PREPARED[mode, geometry, policy] = prepared
+        if geometry is None and policy == "paper":
+            if len(_PREPARED_DEFAULT) >= _PREPARED_MAX:
+                _PREPARED_DEFAULT.clear()
+            _PREPARED_DEFAULT[mode] = prepared
     except TypeError:  # an unhashable mode object: it always takes this way
         pass
     return prepared
