@@ -27,7 +27,7 @@ import viser
 from backend.interface import Backend
 from backend.state import RoverState
 from description.robot import urdf_path
-from kinematics import RoverGeometry
+from kinematics import RoverGeometry, unreachable_mode_problem
 from recording import SessionRecorder
 
 from .analysis_worker import AnalysisWorker
@@ -215,6 +215,8 @@ class Runtime:
                 raise GeometryRefused(problem)
             self.control.take_control(source)  # the lease free or the caller's, as for a reset
             problem = moving_problem(self.control.snapshot())
+            if problem is None and (unreachable := unreachable_mode_problem(self.control.mode, geometry)):
+                problem = f"{unreachable}; pick another drive mode before applying this geometry"
             if problem is not None:
                 raise GeometryRefused(problem)
             urdf = self._urdf_files.write(geometry)

@@ -15,7 +15,7 @@ from .projection import POLICIES, check_policy
 from .regions import RegionPolygon, Regions, regions
 from .sets import translation_intervals
 from .solve import Solution, admissible, default_geometry, icr_of, solve
-from .turning import min_turn_radii, min_turn_radius
+from .turning import min_turn_radii, min_turn_radius, unreachable_mode_problem
 from .transition import STEER_JUMP_THRESHOLD, TransitionPlan, plan_transition, regions_joined
 
 __all__ = [
@@ -45,6 +45,7 @@ __all__ = [
     "icr_of",
     "min_turn_radii",
     "min_turn_radius",
+    "unreachable_mode_problem",
     "integrate_se2",
     "plan_transition",
     "regions",

@@ -16,7 +16,7 @@ import shapely
 
 from .geometry import RoverGeometry
 from .modes import DRIVE_MODES, get_mode
-from .sets import in_s_plus, mode_set
+from .sets import in_s_plus, mode_set, wheel_admissible
 
 
 def _piece_distance(start: np.ndarray, direction: np.ndarray, length: np.ndarray) -> np.ndarray:
@@ -43,6 +43,23 @@ def min_turn_radius(mode, geometry: RoverGeometry) -> float:
         origin = shapely.Point(0.0, 0.0)
         return float(min(polygon.distance(origin) for _, polygon in sets.polygons))
     return float(np.min(_piece_distance(sets.seg_start, sets.seg_dir, sets.seg_length)))
+
+
+def unreachable_mode_problem(mode, geometry: RoverGeometry) -> str | None:
+    """Why the wheels of `geometry` cannot drive `mode`, or None when they can. Only in-place
+    mode can be out of reach: its set is the body origin by definition, and ranges that cannot
+    point every wheel square to its radius from the centre (+-45 deg on a long, narrow rover)
+    would leave the wheels scrubbing against each other at their limits.
+    ValueError for an unknown mode."""
+    drive_mode = get_mode(mode)
+    if not drive_mode.origin_only:
+        return None
+    reach = wheel_admissible(np.zeros((1, 2)), geometry)[0]
+    if bool(np.all(reach)):
+        return None
+    wheels = ", ".join(name for name, ok in zip(("FL", "FR", "RL", "RR"), reach) if not ok)
+    return (f"{drive_mode.name} cannot be driven by this rover: the steering ranges of {wheels} cannot "
+            "point the wheel square to its radius from the centre")
 
 
 def min_turn_radii(geometry: RoverGeometry) -> dict[str, float]:

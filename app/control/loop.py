@@ -39,7 +39,7 @@ from app.settings import Settings
 from backend.state import Phase, RoverState
 from backend.delay import MAX_DELAY
 from backend.interface import Backend, BackendHealth, SteeringCommand, WheelCommand
-from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, get_mode
+from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, unreachable_mode_problem
 
 from .diagnostics import Diagnostics
 from .estimator import Estimator
@@ -84,7 +84,6 @@ class ControlLoop:
         self._mailbox = Mailbox(self._apply_request)
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
-
         # Loop-owned state (only the loop thread touches these).
         self._controller = PhaseController(geometry, settings.control.mode, settings.control.controller_config(), policy=settings.control.policy)
         self._out: ControlOutput = self._controller.output()  # this tick's goals
@@ -135,11 +134,9 @@ class ControlLoop:
             log.exception("backend.stop() failed while stopping the control loop")
 
     def replace_backend(self, backend: Backend, geometry: RoverGeometry) -> None:
-        """Drive `backend` (started), a rover of `geometry`, from the next start(); only while
-        the loop is stopped (RuntimeError otherwise). The lease, the operator's inputs (mode,
-        policy, limits) and the e-stop latch carry over (a latched e-stop is asserted on the new
-        backend); the controller and the estimator start over for the new rover, and the traces
-        are cleared (a new trace epoch)."""
+        """Drive `backend` (started), a rover of `geometry`, from the next start(); the loop must
+        be stopped (RuntimeError). Lease, mode, policy, limits and e-stop latch carry over; the
+        controller, the estimator and the traces start over."""
         if self._thread is not None:
             raise RuntimeError("replace_backend needs the control loop stopped (call stop() first)")
         with self._lock:
@@ -225,8 +222,11 @@ class ControlLoop:
 
     # ---------------------------------------------------------------- ControlPort
     def set_mode(self, mode: str, source: str | None = None) -> None:
-        """Switch drive mode (re-steers through stop -> re-steer -> confirm when needed)."""
-        get_mode(mode)
+        """Switch drive mode (stop -> re-steer -> confirm when needed); ValueError for an unknown
+        mode or one this rover's wheels cannot drive."""
+        problem = unreachable_mode_problem(mode, self._geometry)
+        if problem is not None:
+            raise ValueError(problem)
         if source is not None:
             self._lease.check(source, self._clock(), "change the drive mode")
         with self._lock:

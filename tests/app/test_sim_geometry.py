@@ -84,6 +84,30 @@ def test_a_latched_estop_and_the_lease_carry_over(sim_srv):
         assert http.post("api/geometry", json=ARCHIMEDE).status_code == 200
 
 
+def _idle_in(mode: str):
+    return lambda s: s["mode"] == mode and s["phase"] == "idle" and all(w["speed_goal"] == 0.0 for w in s["wheels"])
+
+
+def test_a_mode_the_edited_rover_cannot_drive_is_refused(sim_srv):
+    """+-45 deg cannot point the wheels of a 1.0 x 0.6 m rover round its centre (that needs
+    59 deg): in-place rotation is refused on it, and the rover is not edited while in it."""
+    with sim_srv.client() as http:
+        assert http.put("api/mode", json={"mode": "in_place", "policy": "paper"}).status_code == 200
+        sim_srv.wait_state(_idle_in("in_place"))
+        refused = http.post("api/geometry", json=EDITED)
+        assert refused.status_code == 409 and "pick another drive mode" in refused.json()["detail"]
+        assert http.get("api/info").json()["geometry"]["wheel_positions_m"][0] == [0.36, 0.2215]
+        assert http.put("api/mode", json={"mode": "symmetric_ackermann", "policy": "paper"}).status_code == 200
+        sim_srv.wait_state(_idle_in("symmetric_ackermann"))
+        assert http.post("api/geometry", json=EDITED).status_code == 200
+        answer = http.put("api/mode", json={"mode": "in_place", "policy": "paper"})
+        assert answer.status_code == 422
+        assert "in_place cannot be driven by this rover" in answer.json()["detail"] and "FL, FR, RL, RR" in answer.json()["detail"]
+        assert http.get("api/mode").json()["mode"] == "symmetric_ackermann"
+        assert http.post("api/geometry", json=ARCHIMEDE).status_code == 200
+        assert http.put("api/mode", json={"mode": "in_place", "policy": "paper"}).status_code == 200
+
+
 def test_bad_geometry_is_a_422_and_changes_nothing(sim_srv):
     with sim_srv.client() as http:
         answer = http.post("api/geometry", json={**EDITED, "steer_limits_deg": [[-100.0, 90.0]] * 4})

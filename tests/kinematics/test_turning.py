@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kinematics import RoverGeometry, admissible, min_turn_radii, min_turn_radius, regions
+from kinematics import DRIVE_MODES, RoverGeometry, admissible, min_turn_radii, min_turn_radius, regions, unreachable_mode_problem
 
 LX, LY = 0.360, 0.2215
 #: The what-if bounds of the half-wheelbase and half-track [m] (app.whatif).
@@ -91,3 +91,25 @@ def test_no_admissible_icr_lies_inside_the_minimum_radius(lx, ly, low, high, bea
 def test_unknown_mode_is_refused_by_name():
     with pytest.raises(ValueError, match="warp"):
         min_turn_radius("warp", RoverGeometry.archimede())
+
+
+def test_the_archimede_can_drive_every_mode():
+    assert all(unreachable_mode_problem(mode, RoverGeometry.archimede()) is None for mode in DRIVE_MODES)
+
+
+def test_in_place_is_out_of_reach_of_45_deg_on_a_long_rover():
+    # FL must point at atan2(lx, ly) = 59 deg from straight ahead (or 121 the other way).
+    problem = unreachable_mode_problem("in_place", rover(0.5, 0.3, 45.0))
+    assert problem is not None and "FL, FR, RL, RR" in problem
+    assert unreachable_mode_problem("symmetric_ackermann", rover(0.5, 0.3, 45.0)) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(lx=HALF, ly=HALF, limit=st.floats(5.0, 89.0))
+def test_in_place_is_in_reach_exactly_when_every_wheel_can_point_round_the_centre(lx, ly, limit):
+    needed = math.degrees(math.atan2(lx, ly))  # each wheel's in-place angle from straight ahead
+    if abs(needed - limit) < 1e-6:
+        return  # on the boundary the tolerance decides
+    reachable = unreachable_mode_problem("in_place", rover(lx, ly, limit)) is None
+    assert reachable == (needed <= limit)
+    assert reachable == (min_turn_radius("in_place", rover(lx, ly, limit)) == 0.0)
