@@ -6,7 +6,7 @@
 import { app } from "./state.js";
 import { ui } from "./dom.js";
 import { log } from "./log.js";
-import { KEYMAP, keyAxes } from "./keys.js";
+import { KEYMAP, fitToMode, keyAxes } from "./keys.js";
 
 const DEADZONE = 0.12;           // gamepad stick dead zone (fraction of full travel)
 const DEADMAN_BUTTON = 5;        // RB on the standard gamepad mapping
@@ -60,10 +60,10 @@ export function readAxes() {
   const add = (name, a) => { axes.vx += a.vx; axes.vy += a.vy; axes.wz += a.wz; parts.push(name); };
   if (input.keys.size) add("keyboard", keyboardAxes());
   if (input.move.pointer !== null || input.yaw.pointer !== null) {
-    add("joystick", { vx: input.move.y, vy: -input.move.x, wz: -input.yaw.x });
+    add("joystick", fitToMode({ vx: input.move.y, vy: -input.move.x, wz: -input.yaw.x }, currentModeInputs()));
   }
   const pad = gamepadAxes();
-  if (pad) add("gamepad (RB held)", pad);
+  if (pad) add("gamepad (RB held)", fitToMode(pad, currentModeInputs()));
   const clamp = (v) => Math.max(-1, Math.min(1, v));
   let ax = clamp(axes.vx), ay = clamp(axes.vy);
   const norm = Math.hypot(ax, ay);

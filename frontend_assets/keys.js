@@ -28,6 +28,13 @@ export function keyAxis(code, inputs) {
   return [axis, sign];
 }
 
+// The on-screen joystick and the gamepad in such a mode: their sideways axis turns too (left,
+// +vy, becomes a left turn, +wz), added to what the turn axis asks. Returns new axes.
+export function fitToMode(axes, inputs) {
+  if (!sidewaysKeysTurn(inputs)) return { vx: axes.vx, vy: axes.vy, wz: axes.wz };
+  return { vx: axes.vx, vy: 0, wz: axes.wz + axes.vy };
+}
+
 // The axes [-1, 1] each summed over the held key codes, for a mode with these inputs.
 export function keyAxes(codes, inputs) {
   const axes = { vx: 0, vy: 0, wz: 0 };

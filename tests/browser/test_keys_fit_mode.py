@@ -41,6 +41,23 @@ def test_the_key_mapping_follows_each_modes_inputs(page, teleop_server):
     assert page.evaluate('async () => (await import("/keys.js")).keyAxis("KeyA", null)') == ["vy", 1]
 
 
+def test_the_joystick_and_gamepad_sideways_axis_turns_where_the_keys_do(page, teleop_server):
+    info = httpx.get(teleop_server.url + "api/info", timeout=10.0).json()
+    fitted = page.evaluate(
+        """async (modes) => {
+            const keys = await import("/keys.js");
+            return modes.map((m) => [m.name, keys.fitToMode({ vx: 0.5, vy: 0.25, wz: -0.5 }, m.inputs)]);
+        }""",
+        info["modes"],
+    )
+    for (name, axes), mode in zip(fitted, info["modes"]):
+        inputs = set(mode["inputs"])
+        if {"vx", "wz"} <= inputs and "vy" not in inputs:
+            assert axes == {"vx": 0.5, "vy": 0, "wz": -0.25}, name  # left (+vy) adds a left turn
+        else:
+            assert axes == {"vx": 0.5, "vy": 0.25, "wz": -0.5}, name
+
+
 def _ready(page, server, mode: str) -> None:
     server.wait_state(lambda s: s["lease_holder"] is None, "nobody holding control")
     if server.state()["estop"]:
