@@ -40,6 +40,7 @@ def state_to_dict(state: RoverState) -> dict:
         "policy": state.policy,
         "phase": state.phase.value,
         "estop": state.estop,
+        "estop_generation": state.estop_generation,
         "lease_holder": state.lease_holder,
         "command": _twist(state.command),
         "twist": _twist(state.twist),

@@ -163,7 +163,11 @@ export function renderLimits() {
 export function wireDrive() {
   ui.estop.addEventListener("click", () => estop("button"));
   ui.estopRelease.addEventListener("click", () => {
-    if (send({ type: "estop_release" })) log("E-stop release sent.");
+    // The release names the last e-stop this page has shown, so it cannot clear a press the
+    // operator has not seen yet (the server keeps the latch and says so).
+    const seen = app.latest ? app.latest.estop_generation : undefined;
+    const frame = Number.isInteger(seen) ? { type: "estop_release", generation: seen } : { type: "estop_release" };
+    if (send(frame)) log("E-stop release sent.");
   });
   ui.arm.addEventListener("click", () => { if (send({ type: "arm" })) log("Arm sent."); });
   ui.take.addEventListener("click", () => {

@@ -143,6 +143,9 @@ class EStopMsg(_In):
 
 class EStopReleaseMsg(_In):
     type: Literal["estop_release"]
+    generation: int | None = Field(
+        None, ge=0, description="The estop_generation the operator saw; a press after it keeps the latch (default: now)"
+    )
 
 
 class ArmMsg(_In):
@@ -212,6 +215,9 @@ class RoverStateOut(_Out):
     policy: PolicyName
     phase: PhaseName
     estop: bool
+    estop_generation: int = Field(
+        ge=0, description="E-stops latched so far; pass it to a release so that it cannot clear a later press"
+    )
     lease_holder: str | None = Field(description="Client that holds control, e.g. ws:3 or rest:127.0.0.1")
     command: TwistOut = Field(description="Requested twist after the speed limits (zero when none is fresh)")
     twist: TwistOut = Field(description="Achieved twist after projection, desaturation and the transition phase")
@@ -271,6 +277,7 @@ class CommandAcceptedOut(_Out):
 
 class EStopOut(_Out):
     estop: bool
+    generation: int = Field(ge=0, description="E-stops latched so far (the state's estop_generation)")
     phase: PhaseName
     message: str
 

@@ -483,7 +483,7 @@ class ControlLoop:
     def _publish(self, now: float) -> None:
         """Publish the loop's outputs at loop time `now` [s] for snapshot() and the tick hooks."""
         with self._lock:
-            mode, policy, estop = self._inputs.mode, self._inputs.policy, self._gate.latched
+            mode, policy, estop, generation = self._inputs.mode, self._inputs.policy, self._gate.latched, self._gate.generation
         self._publisher.publish(
             now,
             command=self._inputs.target,
@@ -493,6 +493,7 @@ class ControlLoop:
             policy=policy,
             phase=self._phase,
             estop=estop,
+            estop_generation=generation,
             health=self._health,
             message=self._message,
             lease=self._lease.holder(now),

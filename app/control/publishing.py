@@ -88,6 +88,7 @@ class Publisher:
         message: str,
         lease: str | None,
         predictor: Predictor | None = None,
+        estop_generation: int = 0,
     ) -> None:
         """Copy one tick's outputs at loop time `now` [s]; no array is allocated.
 
@@ -112,6 +113,7 @@ class Publisher:
             pub["policy"] = policy
             pub["phase"] = phase
             pub["estop"] = estop
+            pub["estop_generation"] = estop_generation
             pub["admissible"] = out.admissible
             pub["has_truth"] = estimator.has_truth
             pub["odometry_pose"] = estimator.pose
@@ -181,6 +183,7 @@ class Publisher:
             policy=pub["policy"],
             phase=pub["phase"],
             estop=pub["estop"],
+            estop_generation=pub["estop_generation"],
             lease_holder=pub["lease"],
             command=triple(pub["command"]),
             twist=triple(pub["twist"]),

@@ -109,6 +109,29 @@ def test_rest_estop_is_open_to_anyone_and_latches(srv, teleop_factory):
     watcher.wait_state(lambda s: s["phase"] == "idle" and not s["estop"])
 
 
+def test_a_release_naming_an_older_estop_keeps_a_later_one(srv, teleop_factory):
+    """An operator releases the e-stop they saw; someone else has pressed it again since: the
+    latch stays, over REST and over the WebSocket, until a release names the newer press."""
+    watcher = teleop_factory(srv)
+    with srv.client() as http:
+        seen = http.post("api/estop").json()["generation"]
+        watcher.wait_state(lambda s: s["estop"] and s["estop_generation"] == seen)
+        released = http.post("api/estop/release", params={"generation": seen})
+        assert released.status_code == 200 and released.json()["estop"] is False
+        later = http.post("api/estop").json()["generation"]
+        assert later > seen
+        stale = http.post("api/estop/release", params={"generation": seen})
+        assert stale.status_code == 409 and "e-stop" in stale.json()["detail"]
+        assert http.get("api/state").json()["estop"] is True
+        unknown = http.post("api/estop/release", params={"generation": later + 1})
+        assert unknown.status_code == 409 and "has not happened" in unknown.json()["detail"]
+        watcher.send({"type": "estop_release", "generation": seen})
+        assert "e-stop" in watcher.wait_error()
+        assert watcher.wait_state(lambda s: True)["estop"] is True
+        watcher.send({"type": "estop_release", "generation": later})
+        watcher.wait_state(lambda s: not s["estop"] and s["estop_generation"] == later)
+
+
 def test_one_client_drives_the_others_watch(srv, teleop_factory):
     first = teleop_factory(srv)
     second = teleop_factory(srv)

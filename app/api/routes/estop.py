@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+from typing import Annotated
 
-from fastapi import APIRouter
+from fastapi import APIRouter, HTTPException, Query, status
 
 from app.api.deps import Control, Driver, Source, port_errors
 from app.api.models import EStopOut
@@ -15,7 +16,9 @@ router = APIRouter(prefix="/api/estop", tags=["estop"])
 
 def _out(control) -> EStopOut:
     state = control.snapshot()
-    return EStopOut(estop=control.estop_latched, phase=state.phase.value, message=state.message)
+    return EStopOut(
+        estop=control.estop_latched, generation=control.estop_generation, phase=state.phase.value, message=state.message
+    )
 
 
 @router.post("", response_model=EStopOut, summary="Latch the e-stop: wheels stop now")
@@ -25,8 +28,20 @@ async def estop(control: Control, source: Source) -> EStopOut:
 
 
 @router.post("/release", response_model=EStopOut, responses=REFUSALS, summary="Unlatch the e-stop")
-async def release(control: Control, driver: Driver) -> EStopOut:
+async def release(
+    control: Control,
+    driver: Driver,
+    generation: Annotated[int | None, Query(
+        ge=0, description="The estop_generation the operator saw: an e-stop pressed after it keeps the latch (409)"
+    )] = None,
+) -> EStopOut:
+    if generation is not None and generation > control.estop_generation:
+        # A conflict with the rover's state, not a malformed request: no such e-stop yet.
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"generation {generation} is an e-stop that has not happened (the latest is {control.estop_generation})",
+        )
     with port_errors():
         # It waits for the control loop to apply it: off the event loop.
-        await asyncio.to_thread(control.release_estop, driver)
+        await asyncio.to_thread(control.release_estop, driver, generation)
     return _out(control)

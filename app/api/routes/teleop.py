@@ -34,7 +34,7 @@ from pydantic import TypeAdapter, ValidationError
 from starlette.websockets import WebSocketDisconnect
 
 from app.api.deps import bearer, token_problem
-from app.api.models import MAX_TELEOP_FRAME, DriveMsg, ModeMsg, TeleopMsg
+from app.api.models import MAX_TELEOP_FRAME, DriveMsg, EStopReleaseMsg, ModeMsg, TeleopMsg
 from app.control import ControlLoop, EStopLatched
 from app.hub import ClientOverflow, TeleopClient
 from app.lease import LeaseError
@@ -101,8 +101,8 @@ async def handle(client: TeleopClient, text: str, control: ControlLoop) -> str |
                 control.set_policy(message.policy, source=client.id)
         elif kind == "estop":
             control.estop(client.id)
-        elif kind == "estop_release":
-            await asyncio.to_thread(control.release_estop, client.id)
+        elif isinstance(message, EStopReleaseMsg):
+            await asyncio.to_thread(control.release_estop, client.id, message.generation)
         elif kind == "arm":
             await asyncio.to_thread(control.arm, client.id)
     except LeaseError as error:
