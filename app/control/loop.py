@@ -1,6 +1,5 @@
 """The control loop's façade, ControlLoop: one thread ticks at a fixed rate, operator command ->
-drive mode -> kinematics.PhaseController (solve, transition planner, stop -> re-steer -> confirm
--> drive, ramps) -> backend, and telemetry -> odometry -> RoverState.
+drive mode -> kinematics.PhaseController -> backend, and telemetry -> odometry -> RoverState.
 
 Everything the operator can ask goes through the thread-safe ControlPort methods. Drive, mode,
 policy, limits and reset only record the request (inputs.py); the loop applies it on its next
