@@ -122,6 +122,17 @@ def teleop_server(tmp_path_factory):
     stop_server(server)
 
 
+def launch_chromium(playwright, profile: Path, timeout_s: float = DEADLINE, viewport: dict = VIEWPORT, **options):
+    """Debian's headless chromium with a profile of its own (a persistent context: no state
+    shared with other contexts) and every wait of its pages bounded by timeout_s [s].
+    options: more of Playwright's context options (is_mobile, has_touch)."""
+    context = playwright.chromium.launch_persistent_context(
+        str(profile), executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True, viewport=viewport, **options
+    )
+    context.set_default_timeout(timeout_s * 1000)
+    return context
+
+
 @pytest.fixture(scope="module")
 def browser_context(tmp_path_factory):
     if not CHROMIUM.exists():
@@ -129,14 +140,7 @@ def browser_context(tmp_path_factory):
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        context = playwright.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")),
-            executable_path=str(CHROMIUM),
-            args=CHROMIUM_ARGS,
-            headless=True,
-            viewport=VIEWPORT,
-        )
-        context.set_default_timeout(DEADLINE * 1000)
+        context = launch_chromium(playwright, tmp_path_factory.mktemp("chromium-profile"))
         yield context
         context.close()
 

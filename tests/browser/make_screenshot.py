@@ -25,10 +25,9 @@ sys.path.insert(0, str(REPO))
 
 from tests.browser.conftest import (  # noqa: E402
     CHROMIUM,
-    CHROMIUM_ARGS,
     DEADLINE,
     START_DEADLINE,
-    VIEWPORT,
+    launch_chromium,
     start_server,
     stop_server,
 )
@@ -72,15 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         server = start_server(tmp_path)
         try:
             with sync_playwright() as playwright:
-                context = playwright.chromium.launch_persistent_context(
-                    str(tmp_path / "profile"),
-                    executable_path=str(CHROMIUM),
-                    args=CHROMIUM_ARGS,
-                    headless=True,
-                    viewport=VIEWPORT,
-                )
-                # The software-rendered viewer is slow: these bound liveness, not speed.
-                context.set_default_timeout(START_DEADLINE * 1000)
+                # The software-rendered viewer is slow: the bound is about liveness, not speed.
+                context = launch_chromium(playwright, tmp_path / "profile", START_DEADLINE)
                 page = context.new_page()
                 page.goto(server.url)
                 page.wait_for_function("() => window.teleop && window.teleop.app.latest !== null")

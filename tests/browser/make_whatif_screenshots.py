@@ -31,7 +31,7 @@ import uvicorn  # noqa: E402
 
 from app.server import create_app  # noqa: E402
 from app.settings import Settings  # noqa: E402
-from tests.browser.conftest import CHROMIUM, CHROMIUM_ARGS, START_DEADLINE, VIEWPORT  # noqa: E402
+from tests.browser.conftest import CHROMIUM, START_DEADLINE, launch_chromium  # noqa: E402
 
 PHONE = {"width": 390, "height": 844}
 #: The edit shown: every range +-45 deg, a shorter wheelbase.
@@ -112,11 +112,7 @@ def whatif_shot(context, url: str, app, out: Path) -> None:
 
 
 def phone_shot(playwright, profile: Path, url: str, out: Path) -> None:
-    context = playwright.chromium.launch_persistent_context(
-        str(profile), executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True,
-        viewport=PHONE, is_mobile=True, has_touch=True,
-    )  # fmt: skip
-    context.set_default_timeout(START_DEADLINE * 1000)
+    context = launch_chromium(playwright, profile, START_DEADLINE, viewport=PHONE, is_mobile=True, has_touch=True)
     page = context.new_page()
     page.goto(url)
     page.wait_for_function("() => window.teleop && document.querySelectorAll('#modes button').length > 0")
@@ -140,11 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         url, app, server, thread = serve(tmp_path)
         try:
             with sync_playwright() as playwright:
-                context = playwright.chromium.launch_persistent_context(
-                    str(tmp_path / "profile"), executable_path=str(CHROMIUM), args=CHROMIUM_ARGS,
-                    headless=True, viewport=VIEWPORT,
-                )  # fmt: skip
-                context.set_default_timeout(START_DEADLINE * 1000)
+                context = launch_chromium(playwright, tmp_path / "profile", START_DEADLINE)
                 whatif_shot(context, url, app, tmp_path / "whatif.png")
                 context.close()
                 phone_shot(playwright, tmp_path / "phone-profile", url, tmp_path / "phone.png")

@@ -10,8 +10,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from bench.page import CHROMIUM, CHROMIUM_ARGS
-from tests.browser.conftest import DEADLINE, open_teleop
+from tests.browser.conftest import launch_chromium, open_teleop
 
 pytestmark = pytest.mark.browser
 
@@ -27,16 +26,9 @@ def phone_context(tmp_path_factory, teleop_server):
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        context = playwright.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("phone-profile")),
-            executable_path=str(CHROMIUM),
-            args=CHROMIUM_ARGS,
-            headless=True,
-            viewport=PHONE,
-            is_mobile=True,
-            has_touch=True,
+        context = launch_chromium(
+            playwright, tmp_path_factory.mktemp("phone-profile"), viewport=PHONE, is_mobile=True, has_touch=True
         )
-        context.set_default_timeout(DEADLINE * 1000)
         yield context
         context.close()
 
