@@ -54,7 +54,10 @@ def _component(message: dict, part: str, axis: str) -> float:
     value = group.get(axis, 0.0)  # a missing field is zero, as in a ROS message
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{part}.{axis} must be a number, got {value!r}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # a JSON integer of hundreds of digits
+        raise ValueError(f"{part}.{axis} is out of range for a float, got an integer of {len(str(value))} digits") from None
 
 
 def twist_from_json(payload: bytes) -> tuple[float, float, float]:

@@ -66,6 +66,7 @@ def test_json_twist_takes_linear_x_y_and_angular_z_and_missing_fields_are_zero()
         (b'{"linear": {"x": "fast"}}', "linear.x must be a number"),
         (b'{"linear": {"x": true}}', "linear.x must be a number"),
         (b"\xff", "malformed JSON"),
+        (b'{"angular": {"z": 1' + b"0" * 400 + b"}}", "angular.z is out of range"),
     ],
 )
 def test_a_json_twist_that_is_not_one_is_refused_by_name(payload, named):
