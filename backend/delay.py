@@ -17,7 +17,9 @@ published. What goes through the delay and what does not, and why:
 - Telemetry keeps its stamp (the rover's clock) and gets `received` = the time it reached the
   app, so the control loop's telemetry timeout measures gaps in the delayed stream.
 - reset() is not link traffic (it rebuilds the simulated world): it goes to the inner backend at
-  once and drops the telemetry in flight, which shows the world before the reset. The app then
+  once and drops the telemetry in flight, which shows the world before the reset, and the drive
+  commands in flight, which would move the rover the app has just put back stopped (an e-stop
+  or its release in flight still arrives, in order). The app then
   hears nothing for `delay` seconds; a delay above the control loop's telemetry timeout shows as
   a short fault that clears when the first sample after the reset arrives.
 - arm() and disarm() answer at once (arm may refuse, and the caller needs the answer).
@@ -36,12 +38,15 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import logging
 import math
 import threading
 import time
 from collections.abc import Callable
 
 from .interface import Backend, BackendHealth, BackendStatus, Telemetry, WheelCommand
+
+log = logging.getLogger(__name__)
 
 #: The longest delay each way a DelayedBackend takes [s].
 MAX_DELAY = 5.0
@@ -128,6 +133,8 @@ class DelayedBackend(Backend):
         )
 
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
+        with self._lock:
+            self._outbound = collections.deque(item for item in self._outbound if item[1] in (_ESTOP, _RELEASE))
         self._inner.reset(pose)
         with self._lock:
             self._inbound.clear()
@@ -164,14 +171,17 @@ class DelayedBackend(Backend):
                 due_out.append(self._outbound.popleft())
         # Outside the lock: the inner backend takes its own.
         for _, kind, command in due_out:
-            if kind == _SEND:
-                self._inner.send(dataclasses.replace(command, stamp=self._clock()))
-            elif kind == _STOP:
-                self._inner.stop()
-            elif kind == _ESTOP:
-                self._inner.estop()
-            else:
-                self._inner.release_estop()
+            try:  # one refused item must not lose the ones after it (an e-stop among them)
+                if kind == _SEND:
+                    self._inner.send(dataclasses.replace(command, stamp=self._clock()))
+                elif kind == _STOP:
+                    self._inner.stop()
+                elif kind == _ESTOP:
+                    self._inner.estop()
+                else:
+                    self._inner.release_estop()
+            except Exception:
+                log.exception("link delay: the inner backend refused a %s", kind)
         sample = self._inner.latest()
         now = self._clock()
         with self._lock:
@@ -200,7 +210,11 @@ class DelayedBackend(Backend):
 
     def _run(self) -> None:
         while True:
-            next_due = self.pump()
+            try:
+                next_due = self.pump()
+            except Exception:  # the thread must outlive a failing inner backend: it carries the e-stop
+                log.exception("link delay: a delivery round failed")
+                next_due = None
             with self._lock:
                 if self._closed:
                     return

@@ -135,6 +135,35 @@ def test_reset_goes_at_once_and_drops_the_telemetry_in_flight(rig):
     assert link.latest() is None, "the sample from before the reset never arrives"
 
 
+def test_reset_drops_the_drive_commands_in_flight_but_not_an_estop(rig):
+    """The app puts the rover back stopped: a drive sent before the reset must not move it."""
+    clock, inner, link = rig
+    link.send(command(3.0, clock.now))
+    link.estop()
+    clock.now += 0.5
+    link.reset(None)
+    clock.now += 0.6
+    link.pump()
+    assert [kind for kind, _ in inner.events] == ["reset", "estop"]
+
+
+class Refusing(Recorder):
+    def send(self, command) -> None:
+        raise RuntimeError("the servo bus is down")
+
+
+def test_a_refused_command_does_not_lose_the_estop_behind_it():
+    clock, inner = Clock(), Refusing()
+    link = DelayedBackend(inner, 1.0, clock=clock, threaded=False)
+    link.start()
+    link.send(command(1.0, clock.now))
+    link.estop()
+    clock.now += 1.1
+    link.pump()
+    assert [kind for kind, _ in inner.events] == ["estop"]
+    link.close()
+
+
 def test_close_drops_the_traffic_in_flight_and_closes_the_inner_backend(rig):
     clock, inner, link = rig
     link.send(command(1.0, clock.now))
