@@ -212,7 +212,12 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
             if current_steer is None:
                 status = _ONE(table, vx, vy, wz, 0.0, 0.0, 0.0, 0.0, code, buffer)
             else:
-                s0, s1, s2, s3 = current_steer.tolist() if type(current_steer) is _NDARRAY else current_steer
+                if type(current_steer) is _NDARRAY:
+                    s0, s1, s2, s3 = current_steer.tolist()
+                elif type(current_steer) in _SEQUENCES:
+                    s0, s1, s2, s3 = current_steer
+                else:  # a string, a set, a generator: the general way names it
+                    raise TypeError
                 status = _ONE(table, vx, vy, wz, s0, s1, s2, s3, code, buffer)
         except (TypeError, ValueError, OverflowError):
             status = None

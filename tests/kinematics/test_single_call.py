@@ -64,6 +64,7 @@ def test_integers_and_other_float_arrays_give_the_float_results():
         ({"twist": [0.1, 0.0, 0.0], "current_steer": np.array([0.0, 0.0, math.nan, 0.0])}, "current_steer must be finite"),
         ({"twist": [0.1, 0.0, 0.0], "current_steer": np.zeros(3)}, "current_steer must have shape"),
         ({"twist": ["a", 0.0, 0.0]}, "twist must be numbers"),
+        ({"twist": [0.1, 0.0, 0.0], "current_steer": "1234"}, "current_steer must have shape"),
     ],
 )
 def test_bad_input_is_named_after_the_same_arguments_were_solved(kwargs, message):
