@@ -3,21 +3,27 @@ re-steer pause, without moving anything (app.preview)."""
 
 from __future__ import annotations
 
+import threading
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, status
 
 from app.api.deps import Control, SettingsDep
-from app.api.models import DISC_RULE, DriveModeName, PreviewOut, TwistOut
+from app.api.models import DISC_RULE, DriveModeName, ErrorOut, PreviewOut, TwistOut
 from app.preview import preview_from_state
 from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from kinematics.preview import MAX_HORIZON
 
 router = APIRouter(prefix="/api", tags=["kinematics"])
 
+#: One preview at a time: a preview ticks the phase controller in Python for up to a few tens of
+#: ms, holding the GIL the control loop needs, and a GET is open to any page's no-cors requests.
+_ONE_AT_A_TIME = threading.Lock()
+
 @router.get(
     "/preview",
     response_model=PreviewOut,
+    responses={503: {"model": ErrorOut, "description": "Another preview is being computed; ask again"}},
     summary="Preview the motion a twist would make (no motion)",
     description=(
         "The motion the control loop would make of the twist from where the rover is now: the request "
@@ -39,16 +45,20 @@ def get_preview(
                                            description="How far ahead [s]; default preview_horizon_s")] = None,
 ) -> PreviewOut:
     # A plain def: the preview ticks the phase controller for up to a few ms, off the event loop.
+    if not _ONE_AT_A_TIME.acquire(blocking=False):
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "another preview is being computed; ask again")
+    state = control.snapshot()
     try:
         result = preview_from_state(
-            control.snapshot(), [vx, vy, wz], control.geometry, settings, control.speed_limits(),
-            mode=mode, horizon=horizon,
+            state, [vx, vy, wz], control.geometry, settings, control.speed_limits(), mode=mode, horizon=horizon
         )
     except ValueError as error:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(error)) from None
+    finally:
+        _ONE_AT_A_TIME.release()
     twist = result.twist
     return PreviewOut(
-        mode=mode if mode is not None else control.snapshot().mode,
+        mode=mode if mode is not None else state.mode,
         resteer_s=result.resteer_s,
         reason=result.reason,
         twist=TwistOut(vx=float(twist[0]), vy=float(twist[1]), wz=float(twist[2])),
