@@ -25,7 +25,7 @@ from .estimator import ENCODER_JUMP_SLACK, RESET_SETTLE, TRACE_MIN_STEP
 from .inputs import MAX_DRIVE_DURATION, twist_from_icr
 from .loop import ControlLoop
 from .mailbox import REQUEST_DEADLINE  # a copy: the mailbox reads app.control.mailbox.REQUEST_DEADLINE
-from .safety import EStopLatched
+from .safety import EStopLatched, UnknownEStop
 
 __all__ = [
     "DIAGNOSTIC_WINDOW",
@@ -37,5 +37,6 @@ __all__ = [
     "ArmRefused",
     "ControlLoop",
     "EStopLatched",
+    "UnknownEStop",
     "twist_from_icr",
 ]

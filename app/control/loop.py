@@ -46,7 +46,7 @@ from .inputs import OperatorInputs, check_duration, check_speed_limits, checked_
 from .mailbox import ARM, RELEASE, Mailbox, Request
 from .prediction import Predictor
 from .publishing import Publisher, triple
-from .safety import EStopLatched, SafetyGate, fault_reason
+from .safety import EStopLatched, SafetyGate, UnknownEStop, fault_reason
 from .schedule import TickClock
 
 log = logging.getLogger(__name__)
@@ -292,15 +292,15 @@ class ControlLoop:
         A release clears only the e-stops pressed before it began: `generation` is the
         estop_generation the caller saw (default: the one at this call). EStopLatched when an
         e-stop came after that (the latch stays: release again), or when the loop did not apply
-        the release in time; ValueError for a generation that is not one seen yet."""
+        the release in time; UnknownEStop for a generation not reached yet, ValueError for a non-int."""
         with self._lock:
             current = self._gate.generation  # the release begins here
         if generation is None:
             generation = current
-        elif not (isinstance(generation, int) and not isinstance(generation, bool) and 0 <= generation <= current):
-            raise ValueError(
-                f"generation must be an e-stop generation already seen, an int in [0, {current}], got {generation!r}"
-            )
+        elif not (isinstance(generation, int) and not isinstance(generation, bool) and generation >= 0):
+            raise ValueError(f"generation must be an e-stop generation, an int >= 0, got {generation!r}")
+        elif generation > current:
+            raise UnknownEStop(f"generation {generation} is an e-stop that has not happened (the latest is {current})")
         self._lease.check(source, self._clock(), "release the e-stop")
         self._mailbox.submit(Request(RELEASE, generation))
 

@@ -38,6 +38,11 @@ class EStopLatched(RuntimeError):
     """Motion was asked for while the e-stop is latched."""
 
 
+class UnknownEStop(ValueError):
+    """A release named an e-stop generation that has not happened yet: a bad value for the
+    loop, a conflict with the rover's state for the API (409)."""
+
+
 def fault_reason(telemetry: Telemetry | None, status: BackendHealth, now: float, timeout_s: float) -> str | None:
     """Why the rover must stop this tick, or None when the backend and its telemetry are fine.
 

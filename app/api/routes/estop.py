@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, status
+from fastapi import APIRouter, Query
 
 from app.api.deps import Control, Driver, Source, port_errors
 from app.api.models import EStopOut
@@ -35,12 +35,6 @@ async def release(
         ge=0, description="The estop_generation the operator saw: an e-stop pressed after it keeps the latch (409)"
     )] = None,
 ) -> EStopOut:
-    if generation is not None and generation > control.estop_generation:
-        # A conflict with the rover's state, not a malformed request: no such e-stop yet.
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            f"generation {generation} is an e-stop that has not happened (the latest is {control.estop_generation})",
-        )
     with port_errors():
         # It waits for the control loop to apply it: off the event loop.
         await asyncio.to_thread(control.release_estop, driver, generation)
