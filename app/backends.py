@@ -30,22 +30,25 @@ def make_backend(settings: Settings, geometry: RoverGeometry) -> Backend:
     return primary
 
 
-def make_sim_backend(settings: Settings, geometry: RoverGeometry | None = None, urdf: str | None = None) -> Backend:
+def make_sim_backend(
+    settings: Settings, geometry: RoverGeometry | None = None, urdf: str | None = None, soil=None
+) -> Backend:
     """The simulation (make_sim), behind a delayed link when settings.sim.link_delay_s is set."""
-    simulation = make_sim(settings, geometry=geometry, urdf=urdf)
+    simulation = make_sim(settings, geometry=geometry, urdf=urdf, soil=soil)
     if settings.sim.link_delay_s > 0.0:
         return DelayedBackend(simulation, settings.sim.link_delay_s)
     return simulation
 
 
-def make_sim(settings: Settings, geometry: RoverGeometry | None = None, urdf: str | None = None) -> Backend:
+def make_sim(settings: Settings, geometry: RoverGeometry | None = None, urdf: str | None = None, soil=None) -> Backend:
     """The simulation on the configured terrain and soil, paced to the wall clock; with
-    `geometry` and its generated `urdf`, an edited rover (app.sim_geometry)."""
+    `geometry` and its generated `urdf`, an edited rover (app.sim_geometry); with `soil` (a
+    sim.soils.Soil), that soil instead of the configured one (a fitted soil set at run time)."""
     import sim
 
     return sim.make_backend(
         settings.sim.terrain,
-        soil=settings.sim.ground(),
+        soil=settings.sim.ground() if soil is None else soil,
         wheel_set=settings.rover.wheel_set,
         slope_deg=settings.sim.slope_deg,
         heading_deg=settings.sim.slope_heading_deg,

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import viser
 
+from backend.delay import DelayedBackend
 from backend.interface import Backend
 from backend.state import RoverState
 from description.robot import urdf_path
@@ -128,7 +129,8 @@ class Runtime:
         self.whatif: WhatIfPanel | None = None
         # Held by the scene thread for each update and by apply_geometry while it swaps the scene.
         self._scene_lock = threading.Lock()
-        self._apply_lock = threading.Lock()  # one geometry change at a time
+        self._apply_lock = threading.Lock()  # one geometry (or soil) change at a time
+        self._sim_soil = None  # the soil set at run time (restart_on_soil); None: the configured one
         self._urdf_files = UrdfFiles()
         self._scene_stop = threading.Event()
         self._scene_thread: threading.Thread | None = None
@@ -213,18 +215,24 @@ class Runtime:
                 problem = "the server is not running"
             if problem is not None:
                 raise GeometryRefused(problem)
+            held = self.control.lease_holder() == source
             self.control.take_control(source)  # the lease free or the caller's, as for a reset
-            problem = moving_problem(self.control.snapshot())
-            if problem is None and (unreachable := unreachable_mode_problem(self.control.mode, geometry)):
-                problem = f"{unreachable}; pick another drive mode before applying this geometry"
-            if problem is not None:
-                raise GeometryRefused(problem)
-            urdf = self._urdf_files.write(geometry)
             try:
-                backend = start_sim(self.settings, geometry, urdf)
-            except Exception as error:  # PyBullet refusing the edited rover: the old one runs on
-                log.exception("the edited rover could not be simulated")
-                raise GeometryRefused(f"the simulation could not be built with this geometry: {error}") from None
+                problem = moving_problem(self.control.snapshot())
+                if problem is None and (unreachable := unreachable_mode_problem(self.control.mode, geometry)):
+                    problem = f"{unreachable}; pick another drive mode before applying this geometry"
+                if problem is not None:
+                    raise GeometryRefused(problem)
+                urdf = self._urdf_files.write(geometry)
+                try:
+                    backend = start_sim(self.settings, geometry, urdf, soil=self._sim_soil)
+                except Exception as error:  # PyBullet refusing the edited rover: the old one runs on
+                    log.exception("the edited rover could not be simulated")
+                    raise GeometryRefused(f"the simulation could not be built with this geometry: {error}") from None
+            except GeometryRefused:
+                if not held:  # a refused change leaves the lease as it found it
+                    self.control.release_control(source)
+                raise
             old = self.backend
             self.control.stop()  # closes the sends, stops the old rover's wheels
             self.control.replace_backend(backend, geometry)
@@ -263,8 +271,13 @@ class Runtime:
 
     @property
     def simulated(self) -> bool:
-        """The backend is the simulation itself (not the real rover, nor one with a shadow)."""
-        return self.settings.rover.backend == "sim" and callable(getattr(self.backend, "set_soil", None))
+        """The backend is the simulation (not the real rover, nor one with a shadow), maybe
+        behind a delayed link."""
+        return self.settings.rover.backend == "sim" and callable(getattr(self._simulation(), "set_soil", None))
+
+    def _simulation(self):
+        # A soil change is not link traffic: it goes to the simulation behind a delayed link.
+        return self.backend.inner if isinstance(self.backend, DelayedBackend) else self.backend
 
     def restart_on_soil(self, soil, source: str) -> None:
         """Rebuild the simulation on `soil` (a sim.soils.Soil), the rover back at its start and
@@ -272,12 +285,15 @@ class Runtime:
         effect with that reset. RuntimeError when the backend is not the simulation."""
         if not self.simulated:
             raise RuntimeError(f"the backend is {self.settings.rover.backend!r}, not the simulation: its soil cannot be changed")
-        self.backend.set_soil(soil)
-        try:
-            self.control.reset(None, source=source)
-        except BaseException:
-            self.backend.set_soil(None)  # refused: the soil must not arrive with some later reset
-            raise
+        with self._apply_lock:  # not while a geometry change builds the next simulation
+            simulation = self._simulation()
+            simulation.set_soil(soil)
+            try:
+                self.control.reset(None, source=source)
+            except BaseException:
+                simulation.set_soil(None)  # refused: the soil must not arrive with some later reset
+                raise
+            self._sim_soil = soil  # an edited rover built later keeps it
 
     @property
     def replay(self) -> Replay | None:

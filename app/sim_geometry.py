@@ -87,9 +87,10 @@ class UrdfFiles:
             shutil.rmtree(directory, ignore_errors=True)
 
 
-def start_sim(settings: Settings, geometry: RoverGeometry, urdf: Path) -> Backend:
-    """The simulation of `settings` with the edited rover, started (blocks while PyBullet loads)."""
-    backend = make_sim_backend(settings, geometry=geometry, urdf=str(urdf))
+def start_sim(settings: Settings, geometry: RoverGeometry, urdf: Path, soil=None) -> Backend:
+    """The simulation of `settings` with the edited rover, started (blocks while PyBullet loads);
+    soil: the one set at run time (Runtime.restart_on_soil), if any."""
+    backend = make_sim_backend(settings, geometry=geometry, urdf=str(urdf), soil=soil)
     try:
         backend.start()
     except BaseException:

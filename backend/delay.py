@@ -88,6 +88,11 @@ class DelayedBackend(Backend):
         self._thread: threading.Thread | None = None
         self._closed = False
 
+    @property
+    def inner(self) -> Backend:
+        """The backend behind the link (for what is not link traffic: the simulation's soil)."""
+        return self._inner
+
     # -- Backend interface ----------------------------------------------------------------------
     def start(self) -> None:
         """Start the inner backend, then the delivery thread (when threaded). Idempotent."""

@@ -18,6 +18,8 @@ from app.control import ControlLoop
 from app.settings import Settings
 from backend.delay import DelayedBackend
 from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, Telemetry, WheelCommand
+from sim.soil_file import soil_values
+from sim.soils import SOILS
 from sim.world import DT, SimConfig, SimWorld
 
 #: Control ticks at 120 Hz: two physics steps each.
@@ -214,6 +216,18 @@ def test_serve_with_a_link_delay_predicts_ahead_of_the_delayed_rover(launch, tel
             state = teleop.wait_state(lambda s: s["phase"] == "drive" and s["odometry_pose"]["x"] > 0.3)
             lead = state["predicted_pose"]["x"] - state["odometry_pose"]["x"]
             assert lead == pytest.approx(0.3, abs=0.05)
+    finally:
+        server.stop()
+
+
+def test_a_fitted_soil_reaches_a_simulator_behind_a_delayed_link(launch):
+    """PUT /api/sim/soil is not link traffic: it goes to the simulation behind the delay."""
+    server = launch("--link-delay", "0.2")
+    try:
+        with server.client() as http:
+            answer = http.put("api/sim/soil", json={**soil_values(SOILS["eac1a"]), "name": "lab"})
+            assert answer.status_code == 202, answer.text
+        server.wait_state(lambda s: s["backend"]["details"].get("soil") == "lab")
     finally:
         server.stop()
 

@@ -9,6 +9,8 @@ import math
 
 import pytest
 
+from sim.soil_file import soil_values
+from sim.soils import SOILS
 from tests.app.conftest import repeating
 from tests.app.test_scene import SceneMirror
 
@@ -96,6 +98,8 @@ def test_a_mode_the_edited_rover_cannot_drive_is_refused(sim_srv):
         sim_srv.wait_state(_idle_in("in_place"))
         refused = http.post("api/geometry", json=EDITED)
         assert refused.status_code == 409 and "pick another drive mode" in refused.json()["detail"]
+        # A refusal takes no lease: another client may still do what needs a free one.
+        assert http.post("api/reset", headers={"X-Client-Id": "someone-else"}).status_code == 202
         assert http.get("api/info").json()["geometry"]["wheel_positions_m"][0] == [0.36, 0.2215]
         assert http.put("api/mode", json={"mode": "symmetric_ackermann", "policy": "paper"}).status_code == 200
         sim_srv.wait_state(_idle_in("symmetric_ackermann"))
@@ -106,6 +110,22 @@ def test_a_mode_the_edited_rover_cannot_drive_is_refused(sim_srv):
         assert http.get("api/mode").json()["mode"] == "symmetric_ackermann"
         assert http.post("api/geometry", json=ARCHIMEDE).status_code == 200
         assert http.put("api/mode", json={"mode": "in_place", "policy": "paper"}).status_code == 200
+
+
+def test_an_edited_rover_keeps_a_soil_set_at_run_time(launch):
+    """A fitted soil applied with PUT /api/sim/soil is the ground of a rover edited after it."""
+    server = launch()
+    try:
+        with server.client() as http:
+            soil = {**soil_values(SOILS["eac1a"]), "name": "lab"}
+            assert http.put("api/sim/soil", json=soil).status_code == 202
+            server.wait_state(lambda s: s["backend"]["details"].get("soil") == "lab" and s["phase"] == "idle")
+            assert http.post("api/geometry", json=EDITED).status_code == 200
+            state = server.wait_state(lambda s: s["truth_pose"] is not None and s["phase"] == "idle")
+            assert state["backend"]["details"]["soil"] == "lab"
+            assert all(w["steer_max"] == pytest.approx(math.radians(45.0)) for w in state["wheels"])
+    finally:
+        server.stop()
 
 
 def test_bad_geometry_is_a_422_and_changes_nothing(sim_srv):
