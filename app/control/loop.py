@@ -87,7 +87,7 @@ class ControlLoop:
         self._controller = PhaseController(geometry, settings.control.mode, settings.control.controller_config(), policy=settings.control.policy)
         self._out: ControlOutput = self._controller.output()  # this tick's goals
         self._estimator = Estimator(geometry, self._period, self._t0, settings.traces.trace_capacity, settings.traces.trace_rate_hz)
-        self._predictor = Predictor(self._period, MAX_DELAY)
+        self._predictor = Predictor(self._period, MAX_DELAY + settings.control.telemetry_timeout_s)
         self._health: BackendHealth | None = None
         self._phase = Phase.FAULT
         self._message = "waiting for telemetry"
@@ -150,6 +150,7 @@ class ControlLoop:
         self._mode_generation_seen = generation
         self._estimator = Estimator(geometry, self._period, self._t0, self._settings.traces.trace_capacity, self._settings.traces.trace_rate_hz)
         self._estimator.trace_epoch = epoch + 1
+        self._predictor.clear()  # the old rover's commands in flight are not the new one's
         self._publisher.rebind(geometry, backend.status)
         self._health = None
         self._phase = Phase.FAULT
@@ -221,8 +222,7 @@ class ControlLoop:
 
     # ---------------------------------------------------------------- ControlPort
     def set_mode(self, mode: str, source: str | None = None) -> None:
-        """Switch drive mode (stop -> re-steer -> confirm when needed); ValueError for an unknown
-        mode or one this rover's wheels cannot drive."""
+        """Switch drive mode (re-steering when needed); ValueError: unknown, or out of the wheels' reach."""
         problem = unreachable_mode_problem(mode, self._geometry)
         if problem is not None:
             raise ValueError(problem)

@@ -29,7 +29,8 @@ PATH_POINTS = 48
 
 class Predictor:
     """Only the loop thread uses it. period [s]: the control period; max_delay [s]: the longest
-    one-way delay it has to cover (rows for 2 max_delay of commands are kept)."""
+    one-way delay it has to cover, with the oldest telemetry the loop still trusts (rows for
+    2 max_delay of commands are kept: the window is the telemetry's age plus two delays)."""
 
     def __init__(self, period: float, max_delay: float) -> None:
         self._capacity = int(math.ceil(2.0 * max_delay / period)) + 4
