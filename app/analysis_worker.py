@@ -152,12 +152,20 @@ def _running(pid: int) -> bool:
     return True
 
 
+#: How much lower than the server a worker runs (os.nice increment).
+WORKER_NICENESS = 10
+
+
 def init_worker() -> None:
     """In a worker (this one's, and app.calibration_jobs'), at its start: leave Ctrl-C to the
     server (a terminal sends SIGINT to the whole process group; the server stops the worker
     itself), and exit when the server dies without stopping it (SIGKILL), rather than linger as
-    an orphan."""
+    an orphan. It also runs at a lower priority: a worker keeps a core busy for seconds (a
+    calibration for minutes), and a process of its own removes GIL contention with the control
+    loop, not CPU contention on a two-core machine."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(os, "nice"):
+        os.nice(WORKER_NICENESS)
     parent = multiprocessing.parent_process()
     if parent is not None:
 

@@ -22,6 +22,7 @@ import httpx
 import numpy as np
 import pytest
 
+from app.analysis_worker import WORKER_NICENESS
 from experiments.metrics import SLIP_MIN_DISTANCE, SLIP_WINDOW
 from experiments.runs import SLIP_SKIP
 from recording import read_recording
@@ -282,6 +283,8 @@ def test_the_analysis_runs_in_a_spawned_worker_process_without_the_simulator(ser
     # It never loaded PyBullet (the server has): spawning it stays cheap.
     assert "pybullet" in (PROC / str(server.proc.pid) / "maps").read_text()
     assert "pybullet" not in (PROC / str(pid) / "maps").read_text()
+    # It runs below the server's priority, so the control loop gets the cores first.
+    assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, server.proc.pid) + WORKER_NICENESS
 
 
 @pytest.fixture(scope="module")
