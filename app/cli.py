@@ -48,7 +48,7 @@ def _serve_parser(subparsers) -> argparse.ArgumentParser:
     sections: dict[str, Any] = {}
     names = []
     for group, name, field in settings_fields():
-        flag = flag_of(field)
+        flag = flag_of(name, field)
         if flag is None:
             continue
         if group is not None and group not in sections:

@@ -19,7 +19,7 @@ import itertools
 import json
 import logging
 
-from .control import ControlLoop
+from control import ControlLoop
 from .serialize import StateFrames
 
 log = logging.getLogger(__name__)

@@ -1,4 +1,4 @@
-"""The port the UI drives the control loop through (app.control.ControlLoop implements it; the
+"""The port the UI drives the control loop through (control.ControlLoop implements it; the
 replay's read-only port and the runtime's switch between the two stand in for it).
 
 Conventions: REP-103, wheel order FL, FR, RL, RR, SI units, radians.

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.control.inputs import finite_twist, limit_scale
+from control.inputs import finite_twist, limit_scale
 from app.settings import Settings
 from backend.state import Phase, RoverState
 from kinematics import RoverGeometry

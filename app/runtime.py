@@ -33,7 +33,7 @@ from recording import SessionRecorder
 
 from .analysis_worker import AnalysisWorker
 from .calibration_jobs import CalibrationJobs
-from .control import ControlLoop
+from control import ControlLoop
 from .gui import RoverGui
 from .gui.whatif import WhatIfPanel
 from .port import ControlPort
@@ -149,7 +149,7 @@ class Runtime:
         try:
             self.backend = self._backend_factory(self.settings, self.geometry)
             self.backend.start()
-            self.control = ControlLoop(self.backend, self.geometry, self.settings)
+            self.control = ControlLoop(self.backend, self.geometry, self.settings.control, self.settings.traces)
             # Every tick goes to the recorder while it records; idle, the loop skips the state build.
             recorder = self.recorder
             self.control.add_tick_hook(recorder.record, wanted=lambda: recorder.active)

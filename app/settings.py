@@ -32,17 +32,13 @@ from pydantic_settings import (
 )
 
 from app.guard import normalize_host, normalize_origin
+from control.config import ControlConfig, TraceConfig
 from backend.delay import MAX_DELAY as MAX_LINK_DELAY
 from description.robot import WHEEL_SETS
 from description.terrain import TERRAIN_KINDS
-from kinematics import DRIVE_MODES, POLICIES, ControllerConfig, check_mode, check_policy
-from kinematics.preview import MAX_HORIZON as MAX_PREVIEW_HORIZON
 from sim.soil_file import load_soil_file
 from sim.soils import GROUNDS, SETUPS
 
-#: Hard bounds on any twist the API accepts; the configured speed limits sit below these.
-API_MAX_LINEAR_SPEED = 1.0  # [m/s]
-API_MAX_YAW_RATE = 3.0  # [rad/s]
 #: A token shorter than this is too easy to guess to guard motion.
 MIN_TOKEN_LENGTH = 8
 #: Prefix of the environment variables, one per field: ARCHIMEDE_<FIELD NAME>.
@@ -148,83 +144,6 @@ class ServerSettings(_Group):
         """The URL a person opens (the bound port when `port` is given)."""
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{host}:{self.port if port is None else port}/"
-
-
-class ControlSettings(_Group):
-    """The control loop: drive mode and policy at start, rates, timeouts, the operator's speed
-    limits and the phase controller's ramps and thresholds (kinematics.ControllerConfig)."""
-
-    mode: Annotated[str, AfterValidator(check_mode), Flag("--mode")] = Field(
-        "symmetric_ackermann", description=f"Drive mode at start: one of {', '.join(DRIVE_MODES)}"
-    )
-    policy: Annotated[str, AfterValidator(check_policy)] = Field(
-        "paper", description=f"ICR projection policy at start: one of {', '.join(POLICIES)}"
-    )
-
-    control_rate_hz: float = Field(100.0, ge=50.0, le=400.0, description="Control-loop rate [Hz]")
-    state_rate_hz: float = Field(30.0, ge=20.0, le=60.0, description="WebSocket state stream rate [Hz]")
-    scene_rate_hz: float = Field(30.0, ge=5.0, le=60.0, description="viser scene update rate [Hz]")
-    watchdog_s: float = Field(0.3, gt=0.05, le=1.0, description="Drive input older than this decelerates to zero [s]")
-    lease_timeout_s: float = Field(1.0, gt=0.1, le=10.0, description="The control lease ends after this silence [s]")
-    telemetry_timeout_s: float = Field(
-        0.5, gt=0.02, le=5.0, description="Telemetry older than this is a link fault [s]"
-    )
-
-    max_linear_speed: float = Field(
-        0.4, gt=0.0, le=API_MAX_LINEAR_SPEED, description="Operator linear speed limit at start [m/s]"
-    )
-    max_yaw_rate: float = Field(1.0, gt=0.0, le=API_MAX_YAW_RATE, description="Operator yaw-rate limit at start [rad/s]")
-    linear_accel: float = Field(1.0, gt=0.0, le=10.0, description="Ramp limit on the body speed [m/s^2]")
-    yaw_accel: float = Field(3.0, gt=0.0, le=30.0, description="Ramp limit on the yaw rate [rad/s^2]")
-    steer_tolerance: float = Field(
-        0.03, gt=0.0, le=0.2, description="Re-steer is done when every wheel is this close to its goal [rad]"
-    )
-    confirm_s: float = Field(0.1, ge=0.0, le=2.0, description="Steering must stay settled this long before driving [s]")
-    stopped_wheel_rate: float = Field(
-        0.05, gt=0.0, le=1.0, description="Wheels slower than this count as stopped [rad/s]"
-    )
-    creep_speed: float = Field(
-        0.05,
-        gt=0.0,
-        le=0.2,
-        description="Re-steer creep of a rover that steers itself from the body twist (the real rover's "
-        "cmd_vel): fastest wheel speed over the ground while its wheels turn [m/s]",
-    )
-
-    preview_horizon_s: float = Field(
-        3.0, gt=0.0, le=MAX_PREVIEW_HORIZON, description="How far ahead the motion preview looks [s]"
-    )
-
-    @model_validator(mode="after")
-    def _consistent_timing(self) -> ControlSettings:
-        if self.watchdog_s >= self.lease_timeout_s:
-            raise ValueError(
-                f"watchdog_s ({self.watchdog_s} s) must be shorter than lease_timeout_s ({self.lease_timeout_s} s)"
-            )
-        if self.telemetry_timeout_s <= 1.0 / self.control_rate_hz:
-            raise ValueError(
-                f"telemetry_timeout_s ({self.telemetry_timeout_s} s) must exceed one control period "
-                f"({1.0 / self.control_rate_hz:.4f} s)"
-            )
-        return self
-
-    def controller_config(self) -> ControllerConfig:
-        """The phase controller's ramps and thresholds, in kinematics' names and units."""
-        return ControllerConfig(
-            linear_accel=self.linear_accel,
-            yaw_accel=self.yaw_accel,
-            steer_tolerance=self.steer_tolerance,
-            confirm_time=self.confirm_s,
-            stopped_wheel_rate=self.stopped_wheel_rate,
-            creep_speed=self.creep_speed,
-        )
-
-
-class TraceSettings(_Group):
-    """The traces of the path driven (truth and odometry), kept by the control loop."""
-
-    trace_capacity: int = Field(20000, ge=100, le=1_000_000, description="Samples kept per trace (ring buffer)")
-    trace_rate_hz: float = Field(20.0, gt=0.0, le=100.0, description="Trace sampling rate while moving [Hz]")
 
 
 class RoverSettings(_Group):
@@ -349,8 +268,8 @@ class Settings(BaseSettings):
         None, description="TOML file with more settings, as flat keys or [group] tables; env and flags override it"
     )
     server: ServerSettings = Field(default_factory=ServerSettings)
-    control: ControlSettings = Field(default_factory=ControlSettings)
-    traces: TraceSettings = Field(default_factory=TraceSettings)
+    control: ControlConfig = Field(default_factory=ControlConfig)
+    traces: TraceConfig = Field(default_factory=TraceConfig)
     rover: RoverSettings = Field(default_factory=RoverSettings)
     sim: SimSettings = Field(default_factory=SimSettings)
     link: LinkSettings = Field(default_factory=LinkSettings)
@@ -399,9 +318,14 @@ GROUPS: Mapping[str, type[BaseModel]] = {
 GROUP_OF: Mapping[str, str] = {name: group for group, model in GROUPS.items() for name in model.model_fields}
 
 
-def flag_of(field: FieldInfo) -> Flag | None:
-    """The `archimede serve` option of a settings field, None if it has none."""
-    return next((item for item in field.metadata if isinstance(item, Flag)), None)
+#: The options of fields declared below app (control.config), which cannot name a Flag.
+_LOWER_FLAGS = {"mode": Flag("--mode")}
+
+
+def flag_of(name: str, field: FieldInfo) -> Flag | None:
+    """The `archimede serve` option of the settings field `name`, None if it has none."""
+    marked = next((item for item in field.metadata if isinstance(item, Flag)), None)
+    return marked if marked is not None else _LOWER_FLAGS.get(name)
 
 
 def fields() -> Iterator[tuple[str | None, str, FieldInfo]]:

@@ -1,6 +1,6 @@
 """The control loop's published state: one RoverState per tick, its Phase and its WheelStates.
 
-Plain frozen types, shared by the control loop that makes them (app.control), the API, scene and
+Plain frozen types, shared by the control loop that makes them (control), the API, scene and
 GUI that show them, and the recorder and the analysis that write and read them back (recording,
 experiments). Conventions: REP-103, wheel order FL, FR, RL, RR, SI units, radians.
 """
@@ -73,7 +73,7 @@ class RoverState:
     message: str = ""  # what the operator must know: e-stop, fault reason, re-arm needed ("" when fine)
     #: Where the rover will be when a command sent now takes effect (x, y, yaw), odom frame: the
     #: odometry pose of the newest telemetry advanced through the commands still in flight
-    #: (app.control.prediction); the odometry pose itself on a link without delay. None: unknown.
+    #: (control.prediction); the odometry pose itself on a link without delay. None: unknown.
     predicted_pose: tuple[float, float, float] | None = None
     #: E-stops latched so far (ControlLoop.estop_generation): a release may name the one the
     #: operator saw, so that it cannot clear a later press. 0 in recordings that predate it.

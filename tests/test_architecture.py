@@ -16,7 +16,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 #: The packages the wheel ships (pyproject's [tool.setuptools.packages.find] include).
-PRODUCT = ("kinematics", "backend", "description", "sim", "rover_link", "recording", "experiments", "app", "bench")
+PRODUCT = ("kinematics", "backend", "description", "sim", "rover_link", "control", "recording", "experiments", "app", "bench")
 #: Lines a product module may have before it must say why it is longer.
 SIZE_LIMIT = 500
 REASON = "Longer than 500 lines because"

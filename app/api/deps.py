@@ -11,8 +11,8 @@ from typing import Annotated
 
 from fastapi import Depends, Header, HTTPException, Query, Request, status
 
-from app.control import ControlLoop, EStopLatched, UnknownEStop
-from app.lease import LeaseError
+from control import ControlLoop, EStopLatched, UnknownEStop
+from control.lease import LeaseError
 from app.runtime import Runtime
 from app.settings import Settings
 from backend.interface import ArmRefused

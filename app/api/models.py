@@ -10,10 +10,11 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.control import MAX_DRIVE_DURATION
+from control import MAX_DRIVE_DURATION
 from app.replay import MAX_SPEED as MAX_REPLAY_SPEED
 from app.replay import MIN_SPEED as MIN_REPLAY_SPEED
-from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE, BackendName
+from app.settings import BackendName
+from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from backend.interface import WHEEL_NAMES, LinkState
 from backend.state import Phase
 from kinematics import DRIVE_MODES, POLICIES, Region

@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import socket
 
-from app.control import ControlLoop
+from control import ControlLoop
 from app.guard import HostOriginGuard
 from app.settings import Settings
 from kinematics import RoverGeometry

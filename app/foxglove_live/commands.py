@@ -14,7 +14,7 @@ on the server, never by the client:
   longer; the client cannot ask for more, so a client that stops publishing stops the rover;
 - the e-stop and arming: ControlLoop.drive refuses while the e-stop is latched, and the loop's
   safety gate keeps an unarmed rover still, as for every other client;
-- the numbers: finite, within the API's bounds (app.control.inputs.finite_twist), then the
+- the numbers: finite, within the API's bounds (control.inputs.finite_twist), then the
   operator's speed limits. Only vx (linear.x), vy (linear.y) and wz (angular.z) exist for a
   planar rover; the other three components are ignored.
 
@@ -29,8 +29,8 @@ import math
 import struct
 from collections.abc import Callable
 
-from app.control import ControlLoop, EStopLatched
-from app.lease import LeaseError
+from control import ControlLoop, EStopLatched
+from control.lease import LeaseError
 from recording.cdr import decode_twist
 
 #: The topic a Foxglove client drives on (the Teleop panel's default).

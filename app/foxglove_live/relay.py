@@ -35,7 +35,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from websockets.asyncio.client import connect
 
 from app.api.deps import bearer, token_problem
-from app.control import ControlLoop
+from control import ControlLoop
 from app.settings import Settings
 
 from .commands import ENCODINGS, STATUS_ERROR, STATUS_WARNING, CommandSession

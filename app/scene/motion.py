@@ -27,8 +27,8 @@ import time
 import numpy as np
 import viser
 
-from app.control.inputs import twist_from_icr
-from app.control.prediction import PATH_POINTS
+from control.inputs import twist_from_icr
+from control.prediction import PATH_POINTS
 from app.preview import preview_from_state
 from app.settings import Settings
 from backend.state import Phase, RoverState

@@ -20,7 +20,7 @@ import math
 
 import schemathesis
 
-from app.settings import API_MAX_LINEAR_SPEED
+from control.config import API_MAX_LINEAR_SPEED
 from app.whatif import check_steer_limits_deg
 
 #: The operations whose body carries vx and vy under the disc rule.

@@ -9,10 +9,10 @@ import struct
 
 import pytest
 
-from app.control import EStopLatched
+from control import EStopLatched
 from app.foxglove_live.commands import CommandSession, twist_from_cdr, twist_from_json
 from app.foxglove_live.relay import with_client_publish
-from app.lease import LeaseError
+from control.lease import LeaseError
 
 
 class Control:

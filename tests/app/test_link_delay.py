@@ -14,7 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from app.control import ControlLoop
+from control import ControlLoop
+
+from control.config import ControlConfig
 from app.settings import Settings
 from backend.delay import DelayedBackend
 from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, Telemetry, WheelCommand
@@ -104,7 +106,7 @@ class Lockstep:
         self.link = DelayedBackend(self.sim, delay, clock=self.clock, threaded=False)
         self.link.start()
         self.loop = ControlLoop(
-            self.link, self.sim.world.geometry, Settings(control_rate_hz=RATE_HZ), clock=self.clock
+            self.link, self.sim.world.geometry, ControlConfig(control_rate_hz=RATE_HZ), clock=self.clock
         )
         self.states = []
         self.clocks = []  # the clock at each tick [s]

@@ -23,11 +23,11 @@ import websockets.sync.client
 import zstandard
 
 import sim
-from app.control import ControlLoop
+from control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
 from app.scene import RoverScene, format_pick, rover_scene
 from app.scene.rover_scene import POSE_TOLERANCE
-from app.settings import Settings
+from control.config import ControlConfig
 from backend.state import Phase, RoverState, WheelState
 from description.robot import urdf_path
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
@@ -740,7 +740,7 @@ def live_loop():
     lapse while a test waits for viser."""
     backend = sim.make_backend("flat")
     backend.start()
-    loop = ControlLoop(backend, RoverGeometry.archimede(), Settings(lease_timeout_s=10.0))
+    loop = ControlLoop(backend, RoverGeometry.archimede(), ControlConfig(lease_timeout_s=10.0))
     loop.start()
     yield loop
     loop.stop()

@@ -82,11 +82,11 @@ def test_controller_config_maps_the_control_group():
 
 def test_the_serve_options_are_the_flagged_fields_with_their_choices():
     options = {action.dest: action for action in serve_parser()._actions}
-    flagged = [(group, name, field) for group, name, field in settings_fields() if flag_of(field) is not None]
+    flagged = [(group, name, field) for group, name, field in settings_fields() if flag_of(name, field) is not None]
     assert {name for _, name, _ in flagged} | {"help", "log_level"} == set(options)
     for _, name, field in flagged:
         action = options[name]
-        assert action.option_strings == [flag_of(field).name] and action.default is None
+        assert action.option_strings == [flag_of(name, field).name] and action.default is None
         assert field.description in action.help
         literal = [arg for arg in typing.get_args(field.annotation) if typing.get_origin(arg) is typing.Literal]
         kind = literal[0] if literal else field.annotation

@@ -11,8 +11,8 @@ from kinematics import RoverGeometry
 
 
 def _record_session(directory, twist, drive_seconds: float):
-    from app.control import ControlLoop
-    from app.settings import Settings
+    from control import ControlLoop
+    from control.config import ControlConfig
     from recording import SessionRecorder
     from sim.backend import SimBackend
     from sim.world import SimConfig
@@ -20,7 +20,7 @@ def _record_session(directory, twist, drive_seconds: float):
     geometry = RoverGeometry.archimede("low_grousers")
     backend = SimBackend(SimConfig(soil="hard"), realtime=True)
     backend.start()
-    control = ControlLoop(backend, geometry, Settings(backend="sim"))
+    control = ControlLoop(backend, geometry, ControlConfig())
     recorder = SessionRecorder(directory, geometry=geometry, fsync=False)
     stop = threading.Event()
 

@@ -75,16 +75,15 @@ def make_state():
 def record_real_session(directory, drive_twist=(0.25, 0.0, 0.0), drive_seconds=1.2, meta=None):
     """Drive the real control loop over the real (PyBullet, real-time) simulator and record the
     states a sampler thread sees. Returns (RecordingInfo, recorded states)."""
-    from app.control import ControlLoop
-    from app.settings import Settings
+    from control import ControlLoop
+    from control.config import ControlConfig
     from recording import SessionRecorder
     from sim.backend import SimBackend
     from sim.world import SimConfig
 
-    settings = Settings(backend="sim")
     backend = SimBackend(SimConfig(), realtime=True)
     backend.start()
-    control = ControlLoop(backend, GEOMETRY, settings)
+    control = ControlLoop(backend, GEOMETRY, ControlConfig())
     recorder = SessionRecorder(directory, geometry=GEOMETRY, fsync=False)
     recorded: list[RoverState] = []
     stop = threading.Event()

@@ -192,15 +192,15 @@ def test_replay_feeds_the_live_scene(recording):
 @pytest.fixture
 def live_loop():
     """The real control loop over the real simulator (not started: requests are only recorded)."""
-    from app.control import ControlLoop
-    from app.settings import Settings
+    from control import ControlLoop
+    from control.config import ControlConfig
     from kinematics import RoverGeometry
     from sim.backend import SimBackend
     from sim.world import SimConfig
 
     backend = SimBackend(SimConfig(), realtime=True)
     backend.start()
-    control = ControlLoop(backend, RoverGeometry.archimede("low_grousers"), Settings(backend="sim"))
+    control = ControlLoop(backend, RoverGeometry.archimede("low_grousers"), ControlConfig())
     try:
         yield control
     finally:
@@ -241,7 +241,7 @@ def test_the_scene_port_refuses_motion_during_a_replay_but_the_estop_reaches_the
 
 
 def test_the_scene_port_passes_the_tab_source_so_the_lease_is_checked(live_loop):
-    from app.lease import LeaseError
+    from control.lease import LeaseError
     from app.runtime import PortSwitch
 
     port = PortSwitch(live_loop)

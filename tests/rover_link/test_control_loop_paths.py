@@ -1,4 +1,4 @@
-"""The app's control loop (app.control.ControlLoop) driving the emulated Archimede through the
+"""The app's control loop (control.ControlLoop) driving the emulated Archimede through the
 rover link, on both command paths: an arc, a crab, an in-place rotation and a mode switch, each
 checked on the rover's TRUE motion (the emulator's pose), not on what the app believes.
 
@@ -16,8 +16,8 @@ import types
 import numpy as np
 import pytest
 
-from app.control import ControlLoop
-from app.settings import Settings
+from control import ControlLoop
+from control.config import ControlConfig
 from backend.interface import LinkState, SteeringCommand
 from backend.state import Phase
 from kinematics import RoverGeometry, solve
@@ -69,7 +69,7 @@ def rig(request, make_emulator, make_backend, kit):
     loops: list[ControlLoop] = []
 
     def start(mode: str) -> ControlLoop:
-        loop = ControlLoop(backend, GEOMETRY, Settings(mode=mode, **LOOP_SETTINGS))
+        loop = ControlLoop(backend, GEOMETRY, ControlConfig(mode=mode, **LOOP_SETTINGS))
         loops.append(loop)
         loop.start()
         kit.wait_until(lambda: loop.snapshot().phase is Phase.IDLE, what="the loop idle")

@@ -11,7 +11,7 @@ from fastapi import APIRouter, HTTPException, Query, status
 
 from app.api.deps import Control
 from app.api.models import DriveModeName, PointOut, RegionPolygonOut, RegionsOut, SolveIn, SolveOut, TwistOut
-from app.settings import API_MAX_LINEAR_SPEED
+from control.config import API_MAX_LINEAR_SPEED
 from kinematics import Region, Regions, RoverGeometry, regions, solve
 
 router = APIRouter(prefix="/api", tags=["kinematics"])

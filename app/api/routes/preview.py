@@ -11,7 +11,7 @@ from fastapi import APIRouter, HTTPException, Query, status
 from app.api.deps import Control, SettingsDep
 from app.api.models import DISC_RULE, DriveModeName, ErrorOut, PreviewOut, TwistOut
 from app.preview import preview_from_state
-from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
+from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from kinematics.preview import MAX_HORIZON
 
 router = APIRouter(prefix="/api", tags=["kinematics"])

@@ -35,9 +35,9 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.api.deps import bearer, token_problem
 from app.api.models import MAX_TELEOP_FRAME, DriveMsg, EStopReleaseMsg, ModeMsg, TeleopMsg
-from app.control import ControlLoop, EStopLatched
+from control import ControlLoop, EStopLatched
 from app.hub import ClientOverflow, TeleopClient
-from app.lease import LeaseError
+from control.lease import LeaseError
 from backend.interface import ArmRefused
 
 log = logging.getLogger(__name__)

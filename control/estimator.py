@@ -19,7 +19,7 @@ import numpy as np
 from backend.interface import Telemetry
 from kinematics import Odometry, RoverGeometry
 
-from app.traces import TraceBuffer
+from control.traces import TraceBuffer
 
 log = logging.getLogger(__name__)
 

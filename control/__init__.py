@@ -1,4 +1,4 @@
-"""The server-side control loop: operator command -> drive mode -> kinematics.PhaseController ->
+"""The control loop: operator command -> drive mode -> kinematics.PhaseController ->
 backend, and telemetry -> least-squares odometry -> RoverState, at a fixed rate on one thread.
 
 ControlLoop (loop.py) is the façade and implements app.port.ControlPort; each of its jobs is a
@@ -24,7 +24,7 @@ from .diagnostics import DIAGNOSTIC_WINDOW
 from .estimator import ENCODER_JUMP_SLACK, RESET_SETTLE, TRACE_MIN_STEP
 from .inputs import MAX_DRIVE_DURATION, twist_from_icr
 from .loop import ControlLoop
-from .mailbox import REQUEST_DEADLINE  # a copy: the mailbox reads app.control.mailbox.REQUEST_DEADLINE
+from .mailbox import REQUEST_DEADLINE  # a copy: the mailbox reads control.mailbox.REQUEST_DEADLINE
 from .safety import EStopLatched, UnknownEStop
 
 __all__ = [

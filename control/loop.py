@@ -5,8 +5,7 @@ Everything the operator can ask goes through the thread-safe ControlPort methods
 policy, limits and reset only record the request (inputs.py); the loop applies it on its next
 tick. The e-stop release and the arm are requests with an answer, queued for the loop thread and
 awaited with a deadline (mailbox.py). The e-stop alone acts at once on the caller's thread
-(safety.py). Conventions: REP-103, wheel order FL, FR, RL, RR, SI units and radians; times are
-time.monotonic() [s] unless named otherwise.
+(safety.py). Conventions: the README's; times are time.monotonic() [s] unless named otherwise.
 
 One tick (`_tick_once`), in order: apply the queued requests; take the operator inputs and the
 e-stop latch at one instant; reset or clear when asked; read telemetry and health and update the
@@ -20,8 +19,7 @@ publish (publishing.py).
 
 WheelCommand.mode is the goals' mode (PhaseController.goal_mode): the old one while decelerating
 before a switch. A rover that steers itself from the twist (health().steering BODY_TWIST, read
-every tick) re-steers at settings.control.creep_speed instead of zeros. The full status() is
-read only when a RoverState is built (publishing.py), at the rate its readers ask.
+every tick) re-steers at config.creep_speed instead of zeros. status() is read per RoverState.
 """
 
 from __future__ import annotations
@@ -33,16 +31,16 @@ from collections.abc import Callable
 
 import numpy as np
 
-from app.lease import Lease
-from app.settings import Settings
 from backend.state import Phase, RoverState
 from backend.delay import MAX_DELAY
 from backend.interface import Backend, BackendHealth, SteeringCommand, WheelCommand
 from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, unreachable_mode_problem
 
+from .config import ControlConfig, TraceConfig
 from .diagnostics import Diagnostics
 from .estimator import Estimator
 from .inputs import OperatorInputs, check_duration, check_speed_limits, checked_pose, finite_twist, twist_from_icr
+from .lease import Lease
 from .mailbox import ARM, RELEASE, Mailbox, Request
 from .prediction import Predictor
 from .publishing import Publisher, triple
@@ -66,28 +64,30 @@ class ControlLoop:
         self,
         backend: Backend,
         geometry: RoverGeometry,
-        settings: Settings,
+        config: ControlConfig,
+        traces: TraceConfig | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self._backend = backend
         self._geometry = geometry
-        self._settings = settings
+        self._config = config
+        self._traces = traces if traces is not None else TraceConfig()
         self._clock = clock
-        self._period = 1.0 / settings.control.control_rate_hz
-        self._lease = Lease(settings.control.lease_timeout_s)
+        self._period = 1.0 / config.control_rate_hz
+        self._lease = Lease(config.lease_timeout_s)
         self._t0 = clock()
         # Guards the operator inputs and the e-stop latch, so a tick reads both at one instant.
         self._lock = threading.Lock()
-        self._inputs = OperatorInputs(settings.control.mode, settings.control.policy, settings.control.max_linear_speed, settings.control.max_yaw_rate)
+        self._inputs = OperatorInputs(config.mode, config.policy, config.max_linear_speed, config.max_yaw_rate)
         self._gate = SafetyGate(backend, self._lock, self._inputs.watchdog)
         self._mailbox = Mailbox(self._apply_request)
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
         # Loop-owned state (only the loop thread touches these).
-        self._controller = PhaseController(geometry, settings.control.mode, settings.control.controller_config(), policy=settings.control.policy)
+        self._controller = PhaseController(geometry, config.mode, config.controller_config(), policy=config.policy)
         self._out: ControlOutput = self._controller.output()  # this tick's goals
-        self._estimator = Estimator(geometry, self._period, self._t0, settings.traces.trace_capacity, settings.traces.trace_rate_hz)
-        self._predictor = Predictor(self._period, MAX_DELAY + settings.control.telemetry_timeout_s)
+        self._estimator = Estimator(geometry, self._period, self._t0, self._traces.trace_capacity, self._traces.trace_rate_hz)
+        self._predictor = Predictor(self._period, MAX_DELAY + config.telemetry_timeout_s)
         self._health: BackendHealth | None = None
         self._phase = Phase.FAULT
         self._message = "waiting for telemetry"
@@ -95,7 +95,7 @@ class ControlLoop:
         self._request_seq_seen = 0
 
         self._publisher = Publisher(geometry, self._t0, backend.status)
-        self._diagnostics = Diagnostics(settings.control.control_rate_hz, self._period)
+        self._diagnostics = Diagnostics(config.control_rate_hz, self._period)
         self._publish(self._t0)
 
     # ---------------------------------------------------------------- lifecycle
@@ -140,7 +140,7 @@ class ControlLoop:
             raise RuntimeError("replace_backend needs the control loop stopped (call stop() first)")
         with self._lock:
             mode, policy, generation = self._inputs.mode, self._inputs.policy, self._inputs.mode_generation
-        control = self._settings.control
+        control = self._config
         epoch = self._estimator.trace_epoch
         self._backend = backend
         self._geometry = geometry
@@ -148,7 +148,7 @@ class ControlLoop:
         self._controller = PhaseController(geometry, mode, control.controller_config(), policy=policy)
         self._out = self._controller.output()
         self._mode_generation_seen = generation
-        self._estimator = Estimator(geometry, self._period, self._t0, self._settings.traces.trace_capacity, self._settings.traces.trace_rate_hz)
+        self._estimator = Estimator(geometry, self._period, self._t0, self._traces.trace_capacity, self._traces.trace_rate_hz)
         self._estimator.trace_epoch = epoch + 1
         self._predictor.clear()  # the old rover's commands in flight are not the new one's
         self._publisher.rebind(geometry, backend.status)
@@ -257,7 +257,7 @@ class ControlLoop:
         client holds it, EStopLatched while the e-stop is latched, ValueError on bad numbers."""
         request = finite_twist(twist)
         if duration is None:
-            duration = self._settings.control.watchdog_s
+            duration = self._config.watchdog_s
         check_duration(duration)
         now = self._clock()
         with self._lock:
@@ -418,7 +418,7 @@ class ControlLoop:
         controller = self._controller
         if self._estimator.measure(telemetry, now):
             controller.reset(self._estimator.steer)  # hold the steering where the rover has it
-        fault = fault_reason(telemetry, health, now, self._settings.control.telemetry_timeout_s)
+        fault = fault_reason(telemetry, health, now, self._config.telemetry_timeout_s)
 
         twist_steered = health.steering is SteeringCommand.BODY_TWIST
         if twist_steered != controller.twist_steered:

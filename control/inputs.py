@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from app.settings import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
+from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from kinematics import RoverGeometry
 
 from .schedule import Watchdog

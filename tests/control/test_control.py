@@ -16,11 +16,12 @@ from pydantic import ValidationError
 
 import sim
 from app.api.models import RoverStateOut
-from app.control import ArmRefused, ControlLoop, EStopLatched, twist_from_icr
-from app.lease import Lease, LeaseError
+from control import ArmRefused, ControlLoop, EStopLatched, twist_from_icr
+from control.config import ControlConfig
+from control.lease import Lease, LeaseError
 from app.serialize import state_to_dict
 from app.settings import Settings
-from app.traces import TraceBuffer
+from control.traces import TraceBuffer
 from backend.interface import Backend, SteeringCommand
 from backend.state import Phase, RoverState
 from kinematics import RoverGeometry
@@ -103,7 +104,7 @@ def backend():
 
 @pytest.fixture
 def loop(backend):
-    control = ControlLoop(backend, GEOMETRY, Settings())
+    control = ControlLoop(backend, GEOMETRY, ControlConfig())
     control.start()
     wait_for(control, lambda s: s.phase is Phase.IDLE)
     yield control
@@ -199,7 +200,7 @@ def test_tick_hooks_get_each_tick_once_and_a_failing_hook_is_dropped(loop, caplo
         loop.add_tick_hook("record")
     loop.add_tick_hook(seen.append)
     loop.add_tick_hook(seen.append)  # a second registration is ignored
-    with caplog.at_level(logging.ERROR, logger="app.control"):
+    with caplog.at_level(logging.ERROR, logger="control"):
         loop.add_tick_hook(broken)
         hold(loop, [0.2, 0.0, 0.0], lambda s: s.phase is Phase.DRIVE and len(seen) > 50)
     assert len(broken_calls) == 1
@@ -262,7 +263,7 @@ def test_a_twist_steered_backend_re_steers_at_creep_speed(loop, backend):
     states = states[: states.index(driving) + 1]  # up to there: later the watchdog may stop it
     creeping = [s for s in states if s.phase in (Phase.RESTEER, Phase.CONFIRM)]
     assert creeping
-    creep_speed = Settings().control.creep_speed
+    creep_speed = ControlConfig().creep_speed
     for state in creeping:
         vx, vy, wz = state.twist
         assert (-vy / wz, vx / wz) == pytest.approx((0.0, 1.0), abs=1e-9)  # the target's ICR

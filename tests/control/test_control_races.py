@@ -24,9 +24,9 @@ import time
 import numpy as np
 import pytest
 
-from app.control import ArmRefused, ControlLoop, EStopLatched
-from app.lease import LeaseError
-from app.settings import Settings
+from control import ArmRefused, ControlLoop, EStopLatched
+from control.lease import LeaseError
+from control.config import ControlConfig
 from backend.interface import Backend, BackendStatus, LinkState, Telemetry
 from kinematics import RoverGeometry
 
@@ -137,7 +137,7 @@ class Ticks:
 
 def make_loop(backend: Backend, clock=time.monotonic) -> ControlLoop:
     # The fastest loop the settings allow, re-steers confirmed at once: more ticks per round.
-    return ControlLoop(backend, GEOMETRY, Settings(control_rate_hz=400.0, confirm_s=0.0), clock=clock)
+    return ControlLoop(backend, GEOMETRY, ControlConfig(control_rate_hz=400.0, confirm_s=0.0), clock=clock)
 
 
 def violations(entries: list[list]) -> list[str]:
@@ -425,7 +425,7 @@ def test_stop_returns_only_when_no_tick_can_send_any_more():
 
 
 def test_a_release_the_loop_cannot_take_is_withdrawn_and_refused(monkeypatch):
-    monkeypatch.setattr("app.control.mailbox.REQUEST_DEADLINE", 0.05)
+    monkeypatch.setattr("control.mailbox.REQUEST_DEADLINE", 0.05)
     journal = Journal()
     backend = RecordingBackend(journal)
     loop = make_loop(backend)
