@@ -70,6 +70,13 @@ GIL_PAUSE = 2e-5
 #: The sim thread's timer slack [ns] on Linux (prctl PR_SET_TIMERSLACK): how late the kernel may
 #: end its timed waits to batch wake-ups. Also keeps real-time pacing to the microsecond.
 SIM_TIMER_SLACK = 1000
+#: In real time, a world still (SimWorld.is_still) for REST_AFTER_STEPS, checked every
+#: REST_CHECK_STEPS, rests: its thread wakes for commands and every REST_PUBLISH_PERIOD [s] only
+#: (the telemetry's period then), instead of stepping physics that would change nothing. An
+#: idle server's sim thread took 13 % of a core at 240 steps a second.
+REST_AFTER_STEPS = 240
+REST_CHECK_STEPS = 24
+REST_PUBLISH_PERIOD = 0.05
 _PR_SET_TIMERSLACK = 29
 
 
@@ -140,6 +147,10 @@ class SimBackend(Backend):
         self._published_at: float | None = None
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
+        # Wakes a resting sim thread (see _rest): set by send, reset, arm, disarm and close.
+        self._wake = threading.Event()
+        self._resting = False  # sim thread writes; send() reads it to skip needless wake-ups
+        self._rest_steer = np.zeros(4)  # the steering goal the world rests with [rad]
         self._ready = threading.Event()
         self._start_error: BaseException | None = None
         self._closed = False
@@ -175,6 +186,10 @@ class SimBackend(Backend):
         if not isinstance(command, WheelCommand):
             raise ValueError(f"send() takes a backend.interface.WheelCommand, got {type(command).__name__}")
         self._held = (command, self._clock(), command.is_finite)
+        # A resting world wakes for a command that would move something: the control loop
+        # repeats its holding command every tick, and 100 wake-ups a second cost what resting saves.
+        if self._resting and (np.any(command.wheel_speed) or not np.array_equal(command.steer, self._rest_steer)):
+            self._wake.set()
 
     def latest(self) -> Telemetry | None:
         return self._telemetry
@@ -241,6 +256,7 @@ class SimBackend(Backend):
                 "refused_commands": self._refusals,
                 "clamped_commands": self._clamped,
                 "resets": self._resets,
+                "resting": self._resting,  # still, so time passes without physics steps (_rest)
             }
         return BackendStatus.from_health(health, terrain=terrain, soil=soil, diagnostics=diagnostics)
 
@@ -295,16 +311,19 @@ class SimBackend(Backend):
             # A reset also drops the held command: the rover comes back stopped.
             self._held = None
             self._pending_resets.append(pose)
+        self._wake.set()
 
     def arm(self) -> None:
         """Allow motion again (the sim starts armed); read at the next step."""
         with self._lock:
             self._armed = True
+        self._wake.set()
 
     def disarm(self) -> None:
         """Refuse motion: the next step stops the wheels until arm()."""
         with self._lock:
             self._armed = False
+        self._wake.set()
 
     def close(self) -> None:
         """Stop the wheels, end the sim thread and release the physics client. Idempotent."""
@@ -313,6 +332,7 @@ class SimBackend(Backend):
             thread = self._thread
             self._published.notify_all()  # waiters in wait_for_telemetry give up now
         self._stop_event.set()
+        self._wake.set()
         if thread is not None and thread is not threading.current_thread():
             thread.join(JOIN_TIMEOUT)
             if thread.is_alive():
@@ -350,7 +370,9 @@ class SimBackend(Backend):
         window_start, window_steps = time.perf_counter(), 0
         pause_at = deadline + GIL_SLICE
         publish_period, publish_at = self.publish_every * DT, deadline
+        still_for = 0  # steps the world has been still, counted at REST_CHECK_STEPS
         while not self._stop_event.is_set():
+            resets = self._resets
             self._apply_requests(world)
             if self._fault is not None:
                 # Faulted: nothing steps until a reset; wait for one without spinning.
@@ -358,6 +380,12 @@ class SimBackend(Backend):
                 deadline = time.perf_counter()
                 continue
             self._apply_command(world)
+            if self._resting:
+                if self._resets == resets and world.is_still():
+                    deadline, window_steps = self._rest(world, deadline, window_steps)
+                    continue
+                self._resting, still_for = False, 0
+                deadline = pause_at = time.perf_counter()
             try:
                 world.step()
             except Exception as error:  # SimulationDiverged or a PyBullet error
@@ -375,6 +403,11 @@ class SimBackend(Backend):
                 self._rtf = window_steps * DT / max(now - window_start, 1e-9)
                 window_start, window_steps = now, 0
             if self.realtime:
+                if world.step_index % REST_CHECK_STEPS == 0:
+                    still_for = still_for + REST_CHECK_STEPS if world.is_still() else 0
+                    if still_for >= REST_AFTER_STEPS:
+                        self._rest_steer = world.steer_goal
+                        self._resting = True
                 deadline += DT
                 ahead = deadline - now
                 if ahead > 0:
@@ -388,6 +421,21 @@ class SimBackend(Backend):
                 # thread usually wins it straight back, and the waiter's forced switch restarts).
                 self._stop_event.wait(GIL_PAUSE)
                 pause_at = time.perf_counter() + GIL_SLICE
+
+    def _rest(self, world: SimWorld, deadline: float, window_steps: int) -> tuple[float, int]:
+        """One wait of a still world (real time only): until a command, reset, arm or close
+        wakes it, or REST_PUBLISH_PERIOD; then the steps due pass without physics (stepping a
+        still world changes only its clock) and the telemetry is published. A rover at rest
+        costs a wake-up per period instead of 240 physics steps a second."""
+        self._wake.wait(REST_PUBLISH_PERIOD)
+        self._wake.clear()
+        steps = int((time.perf_counter() - deadline) / DT)
+        if steps > 0:
+            world.rest(steps)
+            deadline += steps * DT
+            window_steps += steps
+            self._publish(world)
+        return deadline, window_steps
 
     def _apply_requests(self, world: SimWorld) -> None:
         if not self._pending_resets:  # the common case, checked without the lock (deques are thread-safe)

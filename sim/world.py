@@ -51,6 +51,10 @@ SLIP_UPDATE_STEPS = 5
 DIVERGENCE_CHECK_STEPS = 24
 DIVERGENCE_SPEED = 50.0
 DIVERGENCE_POSITION = 1.0e3
+#: A world is still (is_still) when its body moves slower than this [m/s, rad/s] and each wheel
+#: turns slower than this [rad/s], and each steering joint is within STILL_STEER [rad] of its goal.
+STILL_SPEED = 1e-3
+STILL_STEER = 1e-3
 #: A base this far below the terrain surface [m] has fallen off it (past a heightfield's edge).
 FALL_DEPTH = 1.0
 #: Gear-constraint strength tying the two bogie pivots [N m] and its position correction [-].
@@ -419,6 +423,23 @@ class SimWorld:
         self._last_wheel_q = self._wheel_q
         if self._step_index % DIVERGENCE_CHECK_STEPS == 0:
             self._check_divergence()
+
+    def is_still(self) -> bool:
+        """True when nothing would move if the world stepped on: no wheel is asked to turn, the
+        steering sits on its goal, and the body and wheels are at rest (within STILL_SPEED)."""
+        if np.any(self._speed_goal != 0.0) or np.any(np.abs(self._steer_q - self._steer_goal) > STILL_STEER):
+            return False
+        if np.any(np.abs(self._wheel_qd) > STILL_SPEED):
+            return False
+        velocity, angular = p.getBaseVelocity(self.rover_id, physicsClientId=self._client)
+        return max(map(abs, velocity)) < STILL_SPEED and max(map(abs, angular)) < STILL_SPEED
+
+    def rest(self, steps: int) -> None:
+        """Let `steps` steps of time pass without stepping the physics: for a world that
+        is_still(), where stepping would change nothing but the clock."""
+        if steps < 0:
+            raise ValueError(f"steps must be >= 0, got {steps!r}")
+        self._step_index += steps
 
     def _read_joint_states(self) -> None:
         states = p.getJointStates(self.rover_id, self._read_joints, physicsClientId=self._client)

@@ -29,6 +29,10 @@ DEADLINE = 20.0
 #: compete with the 100 Hz control loop for the two cores.
 POLL_INTERVAL = 0.02
 START_DEADLINE = 60.0
+#: How long a test's HTTP request may wait for its answer [s]: sized for a loaded, slow 2-core
+#: machine, where a report made by the analysis worker (niceness +10, behind every other
+#: server of the suite) was seen to take over 10 s. A healthy answer comes far sooner.
+REQUEST_TIMEOUT = 60.0
 #: The checkout's root: devtools/ lives there.
 CHECKOUT = Path(__file__).resolve().parents[2]
 
@@ -66,10 +70,10 @@ class ServerProcess:
         return "ws" + self.url[len("http") :]
 
     def client(self, **kwargs) -> httpx.Client:
-        return httpx.Client(base_url=self.url, timeout=10.0, **kwargs)
+        return httpx.Client(base_url=self.url, timeout=REQUEST_TIMEOUT, **kwargs)
 
     def state(self) -> dict:
-        return httpx.get(self.url + "api/state", timeout=10.0).json()
+        return httpx.get(self.url + "api/state", timeout=REQUEST_TIMEOUT).json()
 
     def wait_state(self, predicate, deadline: float = DEADLINE) -> dict:
         end = time.monotonic() + deadline

@@ -38,8 +38,10 @@ SEED = 20260101
 #: Test cases per operation in the fuzzing and stateful phases (coverage is not bounded by it).
 MAX_EXAMPLES = 10
 PHASES = "examples,coverage,fuzzing,stateful"
-#: Bound on the whole schemathesis run [s]; it takes 15-40 s on 2 busy cores.
-RUN_TIMEOUT = 120.0
+#: Bound on the whole schemathesis run [s]: it takes 15-40 s on 2 quiet cores, and was seen
+#: over 80 s on a slow machine's busy ones (the first analysis request spawns a worker at
+#: niceness +10). Only a hung run should meet it.
+RUN_TIMEOUT = 600.0
 ERROR_REF = "#/components/schemas/ErrorOut"
 
 
@@ -171,7 +173,7 @@ def test_the_live_server_keeps_its_openapi_contract(contract_server, tmp_path):
         "--seed", str(SEED),
         "--workers", "1",
         "--generation-database", "none",  # nothing written to the tree, nothing carried between runs
-        "--request-timeout", "20",
+        "--request-timeout", "120",
         "--no-color",
     ]  # fmt: skip
     env = {**os.environ, "SCHEMATHESIS_HOOKS": str(HOOKS)}
