@@ -16,10 +16,8 @@ Refusal always means stop: a new, fresh command drives again.
 A physics fault (divergence, PyBullet error) stops the wheels where possible, marks the backend
 unhealthy and waits for `reset()`. Pacing: `realtime=True` keeps simulation time with the wall
 clock (it never runs ahead; when it falls behind it does not try to catch up, and the measured
-real-time factor shows it); `realtime=False` steps as fast as it can. Whenever the thread has
-stepped for GIL_SLICE of wall time without blocking (fast mode, or real time falling behind) it
-blocks for GIL_PAUSE, so the process's other threads get the GIL (PyBullet holds it while it
-steps; without the pause they were seen to wait over a second for it). In fast mode the
+real-time factor shows it), and a still rover rests (see REST_AFTER_STEPS); `realtime=False`
+steps as fast as it can. The thread pauses to hand over the GIL (sim/pacing.py). In fast mode the
 command timeout is still on `clock`: with the default wall clock a held command drives for
 command_timeout times the real-time factor in simulated seconds; scripted runs that need the
 timeout in their own time pass a clock they control (see the tests).
@@ -30,11 +28,9 @@ stamps are simulation time [s], which (like the encoder counts) runs on across r
 from __future__ import annotations
 
 import collections
-import ctypes
 import dataclasses
 import logging
 import math
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -44,6 +40,7 @@ import numpy as np
 from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, TerrainInfo, Telemetry, WheelCommand
 from description.terrain import terrain_info
 from sim.soils import Soil
+from sim.pacing import GIL_PAUSE, GIL_SLICE, SIM_TIMER_SLACK, set_thread_timer_slack
 from sim.world import DT, SimConfig, SimWorld
 
 log = logging.getLogger(__name__)
@@ -58,18 +55,6 @@ RATE_WINDOW = 240
 START_TIMEOUT = 30.0
 #: How long close() waits for the sim thread to finish [s].
 JOIN_TIMEOUT = 10.0
-#: After stepping this long without blocking [s of wall time] the sim thread blocks for
-#: GIL_PAUSE [s]. PyBullet keeps the GIL while it steps, so otherwise every other thread of the
-#: process gets it back after each blocking call (a sleep, a lock, a read) only by forcing a
-#: switch after sys.getswitchinterval() (5 ms), and not even then if numpy's BLAS calls in the
-#: step keep releasing and retaking it (seconds, sim/NOTES.md). With Linux's default timer slack
-#: (50 us) a pause lasted 85-200 us, 4-10 % of fast mode's speed; the sim thread sets its own
-#: slack to SIM_TIMER_SLACK, and a pause lasts ~30 us.
-GIL_SLICE = 0.002
-GIL_PAUSE = 2e-5
-#: The sim thread's timer slack [ns] on Linux (prctl PR_SET_TIMERSLACK): how late the kernel may
-#: end its timed waits to batch wake-ups. Also keeps real-time pacing to the microsecond.
-SIM_TIMER_SLACK = 1000
 #: In real time, a world still (SimWorld.is_still) for REST_AFTER_STEPS, checked every
 #: REST_CHECK_STEPS, rests: its thread wakes for commands and every REST_PUBLISH_PERIOD [s] only
 #: (the telemetry's period then), instead of stepping physics that would change nothing. An
@@ -77,19 +62,6 @@ SIM_TIMER_SLACK = 1000
 REST_AFTER_STEPS = 240
 REST_CHECK_STEPS = 24
 REST_PUBLISH_PERIOD = 0.05
-_PR_SET_TIMERSLACK = 29
-
-
-def _set_thread_timer_slack(nanoseconds: int) -> bool:
-    """Set the calling thread's timer slack (Linux only); False where that is not possible."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return False
-    return prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(nanoseconds), 0, 0, 0) == 0
-
 
 class SimBackend(Backend):
     """The simulated Archimede.
@@ -344,7 +316,7 @@ class SimBackend(Backend):
         return SimWorld(self.config)
 
     def _run(self) -> None:
-        _set_thread_timer_slack(SIM_TIMER_SLACK)
+        set_thread_timer_slack(SIM_TIMER_SLACK)
         try:
             world = self._make_world()
         except BaseException as error:  # report to start(), in the caller's thread

@@ -12,8 +12,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parents[1]
 #: The packages the wheel ships (pyproject's [tool.setuptools.packages.find] include).
 PRODUCT = ("kinematics", "backend", "description", "sim", "rover_link", "control", "recording", "experiments", "app", "bench")
@@ -43,14 +41,29 @@ def test_the_product_packages_are_the_ones_checked():
     assert shipped == set(PRODUCT)
 
 
-@pytest.mark.parametrize("path", _product_modules() + _page_modules(), ids=lambda p: str(p.relative_to(REPO)))
-def test_a_long_module_states_why(path):
-    text = path.read_text()
-    lines = text.count("\n")
-    if lines <= SIZE_LIMIT:
-        return
-    if path.suffix == ".py":
-        head = (ast.get_docstring(ast.parse(text)) or "").split("\n\n")[0]
-    else:
-        head = text[:1500]
-    assert REASON in head, f"{lines} lines and no '{REASON} ...' at its top"
+def long_modules_without_a_reason(paths: list[Path]) -> list[str]:
+    """'path: N lines' for each module over SIZE_LIMIT lines whose top does not say why."""
+    offenders = []
+    for path in paths:
+        text = path.read_text()
+        lines = text.count("\n")
+        if lines <= SIZE_LIMIT:
+            continue
+        head = (ast.get_docstring(ast.parse(text)) or "").split("\n\n")[0] if path.suffix == ".py" else text[:1500]
+        if REASON not in head:
+            offenders.append(f"{path.relative_to(REPO) if path.is_relative_to(REPO) else path}: {lines} lines")
+    return offenders
+
+
+def test_every_long_module_states_why():
+    offenders = long_modules_without_a_reason(_product_modules() + _page_modules())
+    assert not offenders, f"over {SIZE_LIMIT} lines and no '{REASON} ...' at the top: {offenders}"
+
+
+def test_the_size_rule_finds_a_long_module_and_accepts_its_reason(tmp_path):
+    body = "x = 1\n" * (SIZE_LIMIT + 1)
+    silent, explained, short = tmp_path / "silent.py", tmp_path / "explained.py", tmp_path / "short.js"
+    silent.write_text('"""A module."""\n' + body)
+    explained.write_text(f'"""A module. {REASON} it must."""\n' + body)
+    short.write_text("const x = 1;\n" * SIZE_LIMIT)
+    assert long_modules_without_a_reason([silent, explained, short]) == [f"{silent}: {SIZE_LIMIT + 2} lines"]
