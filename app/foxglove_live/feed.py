@@ -25,6 +25,7 @@ import threading
 import time
 
 import foxglove
+from foxglove.websocket import ServerListener
 
 from backend.state import RoverState
 from kinematics import RoverGeometry
@@ -166,9 +167,10 @@ class LiveFeed:
         self._wake.set()
 
 
-class _Subscriptions:
-    """The SDK server's listener (foxglove.websocket.ServerListener): tells the feed of new
-    subscriptions; called on the SDK's threads, so it only sets flags."""
+class _Subscriptions(ServerListener):
+    """The SDK server's listener: tells the feed of new subscriptions; called on the SDK's
+    threads, so it only sets flags. ServerListener's no-op methods answer the other events (the
+    SDK logged an AttributeError at every unsubscribe without them)."""
 
     def __init__(self, feed: LiveFeed) -> None:
         self._feed = feed

@@ -35,9 +35,65 @@ def test_steer_inside_limits_and_speeds_under_cap(mode, policy, batch):
     assert np.all((sol.scale > 0) & (sol.scale <= 1))
 
 
+#: Slack of the independent admissibility oracle below: steering [rad], ICR lines [m], speeds.
+ORACLE_STEER = 1e-6
+ORACLE_LINE = 1e-6
+ORACLE_ZERO = 1e-9
+
+
+def wheels_can_steer(twist) -> bool:
+    """The definition of S+ (ROVER_MODEL.md section 4), written apart from kinematics: every
+    wheel's contact velocity v_i = (vx - wz y_i, vy + wz x_i) points, modulo pi, inside its range."""
+    vx, vy, wz = twist
+    for (x, y), (low, high) in zip(G.wheel_positions, G.steer_limits):
+        u, v = vx - wz * y, vy + wz * x
+        if math.hypot(u, v) < ORACLE_ZERO:
+            continue  # the ICR on the wheel: any angle realises it
+        angle = math.atan2(v, u)
+        if not any(low - ORACLE_STEER <= a <= high + ORACLE_STEER for a in (angle, angle - math.pi, angle + math.pi)):
+            return False
+    return True
+
+
+def keeps_the_mode_constraint(mode: str, twist) -> bool:
+    """The mode's own constraint on the ICR (ROVER_MODEL.md section 5), on the twist."""
+    vx, vy, wz = twist
+    lx, ly = np.abs(G.wheel_positions[0])
+    if max(abs(vx), abs(vy), abs(wz)) < ORACLE_ZERO:
+        return True
+    turning = abs(wz) > ORACLE_ZERO
+    icr = (-vy / wz, vx / wz) if turning else None
+    if mode == "car_like":
+        return abs(icr[0] + lx) < ORACLE_LINE if turning else abs(vy) < ORACLE_ZERO
+    if mode == "symmetric_ackermann":
+        return abs(vy) < ORACLE_LINE * max(1.0, abs(wz))
+    if mode == "in_place":
+        return abs(vx) < ORACLE_ZERO and abs(vy) < ORACLE_ZERO
+    if mode == "lateral":
+        return abs(vx) < ORACLE_ZERO and not turning
+    if mode == "parallel":
+        return not turning
+    # The outer wedges: |Y| >= ly + (lx + |X|) cot(33.66 deg), 33.66 deg the narrow side of the ranges.
+    in_outer_wedge = turning and abs(icr[1]) >= ly + (lx + abs(icr[0])) / math.tan(G.steer_limits[0, 1]) - ORACLE_LINE
+    if mode == "outer_ackermann":
+        return not turning or in_outer_wedge
+    if mode == "inner_ackermann":
+        return turning and not in_outer_wedge
+    return True  # general_ackermann: all of S+
+
+
 @settings(max_examples=300, deadline=None)
 @given(mode=MODES, policy=POLICY, batch=twists)
-def test_achieved_twist_is_admissible_in_its_mode(mode, policy, batch):
+def test_achieved_twist_can_be_steered_and_keeps_its_mode_constraint(mode, policy, batch):
+    sol = solve(mode, batch, policy=policy)
+    for twist in sol.twist:
+        assert wheels_can_steer(twist), f"{mode}: {twist} needs a steering angle outside a wheel's range"
+        assert keeps_the_mode_constraint(mode, twist), f"{mode}: {twist} leaves the mode's ICR set"
+
+
+@settings(max_examples=300, deadline=None)
+@given(mode=MODES, policy=POLICY, batch=twists)
+def test_projecting_an_achieved_twist_again_leaves_it_unchanged(mode, policy, batch):
     sol = solve(mode, batch, policy=policy)
     again = solve(mode, sol.twist, policy=policy)
     assert np.all(again.admissible)

@@ -20,7 +20,7 @@ import pytest
 from mcap.reader import make_reader
 
 from backend.jsonable import plain
-from kinematics import forward
+from kinematics import RoverGeometry, forward
 from recording import (
     PROJECT_CHANNELS,
     STANDARD_CHANNELS,
@@ -71,11 +71,20 @@ def test_synthetic_session_reads_back_identically(tmp_path, make_state):
 def test_residual_is_the_forward_kinematics_misfit(tmp_path, make_state):
     states = [make_state(k) for k in range(20)]
     data = read_recording(_record(tmp_path, states))
-    steer = np.array([[w.steer for w in s.wheels] for s in states])
-    rate = np.array([[w.speed for w in s.wheels] for s in states])
-    twist, residual = forward(steer, rate)
-    np.testing.assert_allclose(data.residual, residual, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(data.twist_estimate, twist, rtol=0, atol=1e-12)
+    # The oracle, apart from kinematics.forward: each wheel's contact velocity r w (cos d, sin d)
+    # against the rigid body's (vx - wz y_i, vy + wz x_i), fitted by numpy's least squares.
+    positions = RoverGeometry.archimede("low_grousers").wheel_positions
+    design = np.zeros((8, 3))
+    design[0::2, 0], design[0::2, 2] = 1.0, -positions[:, 1]
+    design[1::2, 1], design[1::2, 2] = 1.0, positions[:, 0]
+    for row, state in enumerate(states):
+        steer = np.array([w.steer for w in state.wheels])
+        velocity = data.wheel_radius * np.array([w.speed for w in state.wheels])
+        measured = np.column_stack([velocity * np.cos(steer), velocity * np.sin(steer)]).reshape(8)
+        twist = np.linalg.lstsq(design, measured, rcond=None)[0]
+        misfit = np.linalg.norm((measured - design @ twist).reshape(4, 2), axis=1)
+        np.testing.assert_allclose(data.twist_estimate[row], twist, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(data.residual[row], misfit, rtol=0, atol=1e-12)
     assert np.all(data.residual > 1e-4)  # the made-up wheels disagree with a rigid body
 
 
