@@ -11,7 +11,8 @@ valid data on these operations (an unknown mode, a wrong bound) still fails the 
 A second rule of the same kind: each steering range [low, high] of POST /api/regions and POST
 /api/geometry needs low < high and a span under 180 deg, a relation between two numbers the
 schema can only bound each on its own (GeometryIn's description states it). The same failure is
-dropped there, and only when app.whatif's own check refuses the request's ranges.
+dropped there, and only when the request's ranges break that documented relation, checked here
+from its statement (not by the server's own check, which would excuse any refusal it makes).
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ import math
 import schemathesis
 
 from control.config import API_MAX_LINEAR_SPEED
-from app.whatif import check_steer_limits_deg
 
 #: The operations whose body carries vx and vy under the disc rule.
 DISC_OPERATIONS = frozenset({("POST", "/api/command"), ("POST", "/api/solve"), ("GET", "/api/preview")})
@@ -40,16 +40,23 @@ def outside_disc(body: object) -> bool:
     return numbers and math.hypot(vx, vy) > API_MAX_LINEAR_SPEED
 
 
-def ranges_refused(body: object) -> bool:
-    """The body is a JSON object whose steer_limits_deg app.whatif refuses (low >= high, a span
-    of 180 deg or more)."""
+def ranges_break_the_relation(body: object) -> bool:
+    """The body is a JSON object whose steer_limits_deg holds four [low, high] pairs of numbers
+    of which one has low >= high or spans 180 deg or more."""
     if not isinstance(body, dict):
         return False
-    try:
-        check_steer_limits_deg(body.get("steer_limits_deg"))
-    except (ValueError, TypeError):
-        return True
-    return False
+    pairs = body.get("steer_limits_deg")
+    if not (isinstance(pairs, list) and len(pairs) == 4):
+        return False
+    broken = False
+    for pair in pairs:
+        if not (isinstance(pair, list) and len(pair) == 2):
+            return False
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair):
+            return False
+        low, high = pair
+        broken = broken or low >= high or high - low >= 180.0
+    return broken
 
 
 @schemathesis.hook
@@ -60,5 +67,5 @@ def filter_failure(context, failure, case, response) -> bool:
         return True
     operation = (case.method.upper(), case.operation.path)
     disc_refusal = operation in DISC_OPERATIONS and (outside_disc(case.body) or outside_disc(case.query))
-    range_refusal = operation in RANGE_OPERATIONS and ranges_refused(case.body)
+    range_refusal = operation in RANGE_OPERATIONS and ranges_break_the_relation(case.body)
     return not (disc_refusal or range_refusal)
