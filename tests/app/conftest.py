@@ -29,6 +29,9 @@ DEADLINE = 20.0
 #: compete with the 100 Hz control loop for the two cores.
 POLL_INTERVAL = 0.02
 START_DEADLINE = 60.0
+#: Control-loop time a "no motion" check lets pass after a request [s]: ten ticks at 100 Hz,
+#: longer than a command takes from the API to the loop's next tick.
+LOOP_SETTLE = 0.1
 #: How long a test's HTTP request may wait for its answer [s]: sized for a loaded, slow 2-core
 #: machine, where a report made by the analysis worker (niceness +10, behind every other
 #: server of the suite) was seen to take over 10 s. A healthy answer comes far sooner.
@@ -84,6 +87,13 @@ class ServerProcess:
             if time.monotonic() > end:
                 raise AssertionError(f"state condition not met within {deadline} s; last state: {state}")
             time.sleep(POLL_INTERVAL)  # a poll interval inside the deadline loop, not a wait
+
+    def later_state(self, seconds: float = LOOP_SETTLE) -> dict:
+        """A state from at least `seconds` of control-loop time after now: one the loop made
+        after it had ticked on whatever request was just sent (a check of "no motion" on the
+        state read at once would pass before a tick could move anything)."""
+        start = self.state()["time"]
+        return self.wait_state(lambda state: state["time"] >= start + seconds)
 
     def stop(self) -> int:
         """Ctrl-C, as a person would; the exit status."""

@@ -22,6 +22,7 @@ from app.api.models import (
     TracesOut,
 )
 from kinematics import DRIVE_MODES
+from tests.app.conftest import LOOP_SETTLE
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 
@@ -75,7 +76,7 @@ def test_solve_is_kinematics_only(srv):
     assert [round(s, 3) for s in solution.steer] == [-1.019, 1.019, 1.019, -1.019]
     assert solution.icr == {"x": 0.0, "y": 0.0} or (solution.icr.x, solution.icr.y) == (0.0, 0.0)
     assert solution.region == "inner"
-    assert no_motion(srv.state())
+    assert no_motion(srv.later_state())
 
 
 def test_traces_grow_while_driving_and_clear(srv, teleop_factory):
@@ -163,7 +164,7 @@ def test_bad_request_is_refused_with_a_reason(srv, method, path, kwargs, status,
     assert response.status_code == status
     body = response.text
     assert named.lower() in body.lower(), body
-    assert no_motion(srv.state())
+    assert no_motion(srv.later_state())
 
 
 BAD_FRAMES = [
@@ -193,9 +194,10 @@ def test_bad_frame_gets_an_error_frame_and_no_motion(srv, teleop_factory, frame,
     client.send(frame)
     message = client.wait_error()
     assert named.lower() in message.lower(), message
-    # The socket stays usable and nothing moves.
+    # The socket stays usable and nothing moves, once the loop has ticked on the frame.
     client.send({"type": "take_control"})
-    assert no_motion(client.wait_state(lambda s: True))
+    now = client.wait_state(lambda s: True)["time"]
+    assert no_motion(client.wait_state(lambda s: s["time"] >= now + LOOP_SETTLE))
     assert client.errors == []
 
 
@@ -203,7 +205,8 @@ def test_drive_without_take_control_is_refused(srv, teleop_factory):
     client = teleop_factory(srv)
     client.send({"type": "drive", "vx": 0.2, "vy": 0.0, "wz": 0.0})
     assert "take_control" in client.wait_error()
-    assert no_motion(client.wait_state(lambda s: True))
+    now = client.wait_state(lambda s: True)["time"]
+    assert no_motion(client.wait_state(lambda s: s["time"] >= now + LOOP_SETTLE))
 
 
 # -- the teleop page and the viser relay --------------------------------------------------------

@@ -87,7 +87,7 @@ def test_a_foreign_host_cannot_change_anything(srv):
         for path in ("api/estop/release", "api/reset", "api/estop"):
             assert http.post(path).status_code == 403, path
         assert http.post("api/command", json={"vx": 0.2}).status_code == 403
-    state = srv.state()
+    state = srv.later_state()
     assert state["estop"] is True and no_motion(state)
 
 
@@ -150,7 +150,7 @@ def test_a_foreign_origin_cannot_drive_or_configure(srv, method, path, body):
     with srv.client(headers={"Origin": EVIL}) as http:
         response = http.request(method, path, json=body)
     assert response.status_code == 403 and "--allowed-origin" in response.json()["detail"]
-    state = srv.state()
+    state = srv.later_state()
     assert no_motion(state) and state["mode"] == "symmetric_ackermann"
 
 

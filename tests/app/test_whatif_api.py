@@ -57,7 +57,7 @@ def test_every_range_at_45_deg_moves_the_symmetric_edge_to_ly_plus_lx(srv):
         assert nearest == pytest.approx([ly + lx, ly + lx], abs=1e-9)
         assert regions.min_turn_radius_m["symmetric_ackermann"] == pytest.approx(ly + lx, abs=1e-9)
         assert regions.min_turn_radius_m["in_place"] is None  # atan(lx / ly) = 59 deg > 45 deg
-        after = http.get("api/state").json()
+        after = srv.later_state()
         # Nothing changed on the rover: its mode, its motion, its own regions.
         assert after["mode"] == before["mode"] and no_motion(after)
         real = http.get("api/regions", params={"mode": "symmetric_ackermann"}).json()
@@ -93,7 +93,7 @@ def test_bad_geometry_is_a_422_naming_the_problem(srv, case, request_body, probl
         answer = http.post("api/regions", json=request_body)
         assert answer.status_code == 422, answer.text
         assert problem in answer.text
-        assert no_motion(http.get("api/state").json())
+        assert no_motion(srv.later_state())
 
 
 def test_non_finite_numbers_are_a_422(srv):
