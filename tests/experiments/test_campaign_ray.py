@@ -50,13 +50,43 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
-def _listening() -> set[tuple[str, int]]:
-    """(address, port) of every listening TCP socket on this machine, from /proc/net/tcp{,6}."""
+def _session_pids(session: int) -> list[int]:
+    """The processes of one session (the head's: every Ray process it started), from /proc."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                # Fields after the command name, which may hold spaces: state, ppid, pgrp, session.
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue  # the process ended meanwhile
+            if int(fields[3]) == session:
+                pids.append(int(entry.name))
+    return pids
+
+
+def _socket_inodes(pids: list[int]) -> set[int]:
+    inodes = set()
+    for pid in pids:
+        try:
+            links = [os.readlink(fd) for fd in Path(f"/proc/{pid}/fd").iterdir()]
+        except OSError:
+            continue
+        inodes.update(int(link[8:-1]) for link in links if link.startswith("socket:["))
+    return inodes
+
+
+def _listening(session: int) -> set[tuple[str, int]]:
+    """(address, port) of every listening TCP socket that a process of `session` holds, from
+    /proc/net/tcp{,6} matched to the processes' socket inodes: other processes of the machine
+    do not count, and sockets opened at any time are seen when this is called."""
+    owned = _socket_inodes(_session_pids(session))
     found = set()
     for table, width in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
         for line in Path(table).read_text().splitlines()[1:]:
-            local, state = line.split()[1], line.split()[3]
-            if state != "0A":  # TCP_LISTEN
+            columns = line.split()
+            local, state, inode = columns[1], columns[3], int(columns[9])
+            if state != "0A" or inode not in owned:  # 0A: TCP_LISTEN
                 continue
             address_hex, port_hex = local.split(":")
             raw = bytes.fromhex(address_hex)
@@ -70,7 +100,8 @@ def _listening() -> set[tuple[str, int]]:
 
 @pytest.fixture(scope="module")
 def ray_head():
-    """A one-node Ray cluster on 127.0.0.1 with token auth; yields (address, env, new sockets)."""
+    """A one-node Ray cluster on 127.0.0.1 with token auth; yields (address, env, a function
+    giving the listening sockets of the head's processes now, the archimede command)."""
     ray_bin = Path(sys.executable).parent / "ray"
     archimede_bin = Path(sys.executable).parent / "archimede"
     # Ray's socket paths live under its temp dir and must stay short (AF_UNIX paths are <108 bytes).
@@ -88,7 +119,6 @@ def ray_head():
     )
     assert (home / ".ray" / "auth_token").is_file(), token.stderr
     port = _free_port()
-    before = _listening()
     # In the foreground (--block) and in a session of its own, so that the teardown stops this
     # head's processes and no others: `ray stop --force` would stop every Ray process of the
     # user, a developer's own clusters included.
@@ -99,8 +129,7 @@ def ray_head():
     )
     try:
         _wait_started(head)
-        opened = _listening() - before
-        yield f"127.0.0.1:{port}", env, opened, archimede_bin
+        yield f"127.0.0.1:{port}", env, lambda: _listening(head.pid), archimede_bin
     finally:
         _stop_session(head)
         shutil.rmtree(home, ignore_errors=True)
@@ -150,13 +179,14 @@ def _stop_session(head: subprocess.Popen) -> None:
 
 
 def test_the_ray_head_listens_on_loopback_only(ray_head):
-    address, _, opened, _ = ray_head
+    address, _, listening, _ = ray_head
+    opened = listening()
     assert ("127.0.0.1", int(address.rsplit(":", 1)[1])) in opened
     assert {ip for ip, _ in opened} <= LOOPBACK, sorted(opened)
 
 
 def test_slope_sweep_on_ray_matches_the_local_runs(ray_head, tmp_path):
-    address, env, _, archimede_bin = ray_head
+    address, env, listening, archimede_bin = ray_head
     out = tmp_path / "ray"
     done = subprocess.run(
         [str(archimede_bin), "campaign", "slope_sweep", "--ray", address, "--out", str(out), "--quiet"],
@@ -185,6 +215,8 @@ def test_slope_sweep_on_ray_matches_the_local_runs(ray_head, tmp_path):
     for soil in ("A", "B"):
         slips = [float(r["slip_median_pct"]) for r in rows if r["soil"] == soil and float(r["wheel_speed"]) == 1.5]
         assert slips == sorted(slips) and slips[-1] > slips[0]
+    # The workers the campaign started listen on loopback too.
+    assert {ip for ip, _ in listening()} <= LOOPBACK, sorted(listening())
 
 
 def test_a_cluster_that_is_not_there_is_a_clear_error(tmp_path, capsys):
