@@ -7,14 +7,14 @@ is the rolling direction (cos, sin) from +x, CCW positive; wheel speed omega_i [
 rolls along delta_i. Pure numpy (and shapely for the polygons); no I/O, no threads.
 """
 
-from .geometry import RoverGeometry, archimede_steer_limits
+from .geometry import RoverGeometry, archimede_steer_limits, default_geometry
 from .modes import DRIVE_MODES, MODE_BY_ROS_NAME, DriveMode, Region, check_mode, get_mode
 from .odometry import Odometry, OdometryStep, forward, integrate_se2
 from .phases import ControlOutput, ControllerConfig, PhaseController
 from .projection import POLICIES, check_policy
 from .regions import RegionPolygon, Regions, regions
 from .sets import translation_intervals
-from .solve import Solution, admissible, default_geometry, icr_of, solve
+from .solve import Solution, admissible, icr_of, solve
 from .turning import min_turn_radii, min_turn_radius, unreachable_mode_problem
 from .transition import STEER_JUMP_THRESHOLD, TransitionPlan, plan_transition, regions_joined
 

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
+
+from .arrays import FloatArray
 
 #: Steering range of the FL and RR wheels [rad], as in the authors' code (-92.00 deg .. +33.66 deg).
 ARCHIMEDE_STEER_LIMITS_FL_RR = (-1.6057029, 0.5875145)
@@ -47,12 +50,16 @@ class RoverGeometry:
     distance of the wheels from the body origin [m], the length scale of the twist norm).
     """
 
-    wheel_positions: np.ndarray
+    wheel_positions: FloatArray
     wheel_radius: float
-    steer_limits: np.ndarray
+    steer_limits: FloatArray
     max_wheel_speed: float
     max_steer_rate: float
     name: str = "rover"
+    # Derived in __post_init__ (not arguments, not in the repr).
+    odometry_matrix: FloatArray = dataclasses.field(init=False, repr=False, compare=False)
+    odometry_pinv: FloatArray = dataclasses.field(init=False, repr=False, compare=False)
+    wheel_centre_radius: float = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         positions = np.array(self.wheel_positions, dtype=float)
@@ -109,7 +116,7 @@ class RoverGeometry:
         wheelbase: float,
         track: float,
         wheel_radius: float,
-        steer_limits: np.ndarray | None = None,
+        steer_limits: npt.ArrayLike | None = None,
         max_wheel_speed: float = ARCHIMEDE_SERVO_SPEED,
         max_steer_rate: float = ARCHIMEDE_SERVO_SPEED,
         name: str = "rover",
@@ -157,7 +164,7 @@ class RoverGeometry:
         """ly [m]: half the y-distance between left and right wheel centres."""
         return float(np.max(self.wheel_positions[:, 1]) - np.min(self.wheel_positions[:, 1])) / 2.0
 
-    def describe(self) -> dict:
+    def describe(self) -> dict[str, Any]:
         """A JSON-ready summary for people (degrees where a person reads them)."""
         return {
             "name": self.name,
@@ -170,7 +177,7 @@ class RoverGeometry:
         }
 
 
-def archimede_steer_limits() -> np.ndarray:
+def archimede_steer_limits() -> FloatArray:
     """(4, 2) steering limits [rad]: FL and RR -92..+33.66 deg, FR and RL the mirror image."""
     lo, hi = ARCHIMEDE_STEER_LIMITS_FL_RR
     return np.array([[lo, hi], [-hi, -lo], [-hi, -lo], [lo, hi]])

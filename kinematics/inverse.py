@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from .arrays import FloatArray
 from .geometry import RoverGeometry
 
 #: A twist whose components are all below these is a zero command [m/s], [rad/s].
@@ -15,7 +16,7 @@ ZERO_YAW_RATE = 1e-9
 WHEEL_STILL_SPEED = 1e-9
 
 
-def wheel_velocities(twist: np.ndarray, geometry: RoverGeometry) -> np.ndarray:
+def wheel_velocities(twist: FloatArray, geometry: RoverGeometry) -> FloatArray:
     """(N, 4, 2) contact-point velocities v_i = (vx - wz y_i, vy + wz x_i) [m/s]."""
     x, y = geometry.wheel_positions[:, 0], geometry.wheel_positions[:, 1]
     vx, vy, wz = twist[:, 0:1], twist[:, 1:2], twist[:, 2:3]
@@ -23,8 +24,8 @@ def wheel_velocities(twist: np.ndarray, geometry: RoverGeometry) -> np.ndarray:
 
 
 def steer_for_velocity(
-    velocity: np.ndarray, geometry: RoverGeometry, current_steer: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    velocity: FloatArray, geometry: RoverGeometry, current_steer: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """Steering angles [rad] and wheel speeds [rad/s] that realise the contact velocities.
 
     The velocity's angle is taken modulo pi and placed inside the wheel's range; a shift by pi
@@ -61,7 +62,7 @@ def steer_for_velocity(
     return steer, wheel_speed
 
 
-def desaturate(wheel_speed: np.ndarray, twist: np.ndarray, max_wheel_speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def desaturate(wheel_speed: FloatArray, twist: FloatArray, max_wheel_speed: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Scale each row's four speeds, and its twist, by one factor so max |omega_i| <= cap.
 
     Steering angles and the ICR do not change. Returns (wheel_speed, twist, scale (N,)).

@@ -17,8 +17,12 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from collections.abc import Callable
+from typing import Any, TypeAlias, TypeVar
 
 import numpy as np
+
+from .arrays import BoolArray, FloatArray, IntArray
 
 from .inverse import WHEEL_STILL_SPEED, ZERO_LINEAR_SPEED, ZERO_YAW_RATE
 from .projection import MIRROR_BIAS, TIE_TOLERANCE
@@ -31,12 +35,17 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
 
 COMPILED = numba is not None
 
+_Function = TypeVar("_Function", bound=Callable[..., Any])
 
-def _jit(function):
+
+def _jit(function: _Function) -> _Function:
     if numba is None:
         return function
-    # nogil: the sim thread and the server's threads can solve at the same time.
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+    # nogil: the sim thread and the server's threads can solve at the same time. The dispatcher
+    # is called as the function is (numba reads the argument types at the call, not the
+    # annotations), so it keeps the function's type.
+    compiled: _Function = numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+    return compiled
 
 
 # Layout of the packed vector (indices into it).
@@ -53,7 +62,7 @@ _TWO_PI = 2.0 * math.pi
 _POINT_TOLERANCE_SQUARED = POINT_TOLERANCE * POINT_TOLERANCE
 
 
-def pack(sets: ModeSet) -> np.ndarray:
+def pack(sets: ModeSet) -> FloatArray:
     """The mode set and its geometry as one float64 vector (layout above); do not modify it."""
     geometry = sets.geometry
     low = geometry.steer_limits[:, 0]
@@ -76,14 +85,14 @@ def pack(sets: ModeSet) -> np.ndarray:
 
 
 @_jit
-def _norm(x, y):
+def _norm(x: float, y: float) -> float:
     # sqrt of the sum, not math.hypot: within an ulp here (no overflow at these magnitudes) and
     # several times cheaper compiled. Threshold tests use _below instead.
     return math.sqrt(x * x + y * y)
 
 
 @_jit
-def _below(x, y, threshold):
+def _below(x: float, y: float, threshold: float) -> bool:
     """hypot(x, y) <= threshold, decided by math.hypot exactly as before (an ulp matters at the
     threshold) but only called when both components are that small (hypot >= each of them)."""
     if abs(x) > threshold or abs(y) > threshold:
@@ -92,7 +101,7 @@ def _below(x, y, threshold):
 
 
 @_jit
-def _region_of_point(t, x, y, known_admissible):
+def _region_of_point(t: FloatArray, x: float, y: float, known_admissible: bool) -> int:
     """Region code of a finite ICR (NONE outside S+), as sets.classify."""
     if not known_admissible:
         for i in range(4):
@@ -114,13 +123,13 @@ def _region_of_point(t, x, y, known_admissible):
 
 
 @_jit
-def _translation_region(vx, vy):
+def _translation_region(vx: float, vy: float) -> int:
     gap = abs((math.atan2(vy, vx) + _HALF_PI) % math.pi - _HALF_PI)  # from straight, mod pi
     return _CRAB if gap < _QUARTER_PI else _SIDEWAYS
 
 
 @_jit
-def _heading_ok(t, vx, vy):
+def _heading_ok(t: FloatArray, vx: float, vy: float) -> bool:
     """sets.heading_admissible: the band widened by the angle tolerance on each side."""
     beta = math.atan2(vy, vx)
     base = _PIECES + 5 * int(t[_PIECES_N])
@@ -133,7 +142,7 @@ def _heading_ok(t, vx, vy):
 
 
 @_jit
-def _evaluate(t, vx, vy, wz, known_admissible):
+def _evaluate(t: FloatArray, vx: float, vy: float, wz: float, known_admissible: bool) -> tuple[bool, int, float, float]:
     """(admissible, region, icr x, icr y) of a twist, the ICR NaN if none. A zero twist is
     admissible with region NONE; a translation is tested on the mode's heading bands."""
     if abs(wz) > ZERO_YAW_RATE:
@@ -154,7 +163,7 @@ def _evaluate(t, vx, vy, wz, known_admissible):
 
 
 @_jit
-def _nearest_velocity(t, vx, vy):
+def _nearest_velocity(t: FloatArray, vx: float, vy: float) -> tuple[float, float]:
     """The velocity kept along the nearest admissible heading: as it is inside a band, else its
     part along the nearest band end; no headings: zero."""
     count = int(t[_HEADINGS_N])
@@ -181,7 +190,7 @@ def _nearest_velocity(t, vx, vy):
 
 
 @_jit
-def _nearest_point(t, x, y, wz, scratch, at):
+def _nearest_point(t: FloatArray, x: float, y: float, wz: float, scratch: FloatArray, at: int) -> tuple[float, float]:
     """Nearest point of the mode's finite set to (x, y) (policy "paper", see projection): the
     clamped foot on each boundary piece; ties (TIE_TOLERANCE) go to forward motion, then to
     the ICR ahead, then to the first piece. scratch[at:at + K]: work space."""
@@ -210,7 +219,7 @@ def _nearest_point(t, x, y, wz, scratch, at):
 
 
 @_jit
-def _project_twist(t, vx, vy, wz):
+def _project_twist(t: FloatArray, vx: float, vy: float, wz: float) -> tuple[float, float, float]:
     """Policy "twist" (see projection): the admissible twist nearest in ||(vx, vy, L wz)||. Candidates are visited by kind (t = 0, t = length, t*), then by piece,
     so exact ties between mirror-image pieces resolve the same way as before."""
     scale_l = t[_LENGTH_SCALE]
@@ -273,27 +282,29 @@ SINGLE_HEAD = ROW_FLOATS + 7
 OK, BAD_TWIST, BAD_STEER = 0, 1, 2
 
 
-def single_floats(t: np.ndarray) -> int:
+def single_floats(t: FloatArray) -> int:
     """Length of solve_one's buffer for the packed mode set t."""
     return SINGLE_HEAD + int(t[_PIECES_N])
 
 
-def field(buffer: np.ndarray, rows: int, name: str) -> np.ndarray:
+def field(buffer: FloatArray, rows: int, name: str) -> FloatArray | BoolArray | IntArray:
     """Field `name` of a buffer of `rows` solved rows: a view ((N, width), or (N,) for width
     1), except admissible (a new bool array) and region (a new int64 array)."""
     width = _WIDTH[name]
     start = _OFFSET[name] * rows
     block = buffer[start:start + width * rows]
     if name == "admissible":
-        return block != 0.0
+        mask: BoolArray = block != 0.0  # (numpy's stubs type != as Any)
+        return mask
     if name == "region":
         return block.astype(np.int64)
     return block if width == 1 else block.reshape(rows, width)
 
 
 @_jit
-def _solve_range(t, twist, twist_at, steer_now, steer_at, steer_stride, policy, first, stop, out, n, scratch,
-                 scratch_at):
+def _solve_range(t: FloatArray, twist: FloatArray, twist_at: int, steer_now: FloatArray, steer_at: int,
+                 steer_stride: int, policy: int, first: int, stop: int, out: FloatArray, n: int, scratch: FloatArray,
+                 scratch_at: int) -> None:
     """Solve rows first..stop-1 into out, a field-major buffer of n rows (layout FIELDS).
 
     Row r's command [vx m/s, vy m/s, wz rad/s] is twist[twist_at + 3 r:][:3], its present
@@ -393,7 +404,8 @@ def _solve_range(t, twist, twist_at, steer_now, steer_at, steer_stride, policy, 
 
 
 @_jit
-def solve_rows(t, twist, steer_now, policy, lo, hi, out):
+def solve_rows(t: FloatArray, twist: FloatArray, steer_now: FloatArray, policy: int, lo: int, hi: int,
+               out: FloatArray) -> None:
     """Solve rows lo..hi-1 of twist (N, 3) [m/s, m/s, rad/s] into out, a field-major buffer
     of N rows (ROW_FLOATS * N floats, layout FIELDS).
 
@@ -406,7 +418,8 @@ def solve_rows(t, twist, steer_now, policy, lo, hi, out):
 
 
 @_jit
-def solve_one(t, vx, vy, wz, s0, s1, s2, s3, policy, out):
+def solve_one(t: FloatArray, vx: float, vy: float, wz: float, s0: float, s1: float, s2: float, s3: float,
+              policy: int, out: FloatArray) -> int:
     """One command [m/s, m/s, rad/s] with present steering s0..s3 [rad] into out, a buffer of
     single_floats(t) floats: the solved row (layout FIELDS), the command and steering as
     given, work space. Scalars and one buffer: every array argument costs a single call more
@@ -431,7 +444,14 @@ def _lock_path() -> str:
     return os.path.join(tempfile.gettempdir(), f"archimede-kinematics-numba-{os.getuid() if hasattr(os, 'getuid') else 0}.lock")
 
 
-def warmed_up():
+#: solve_rows and solve_one as warmed_up gives them: a compiled entry point or the function.
+SolveRows: TypeAlias = Callable[[FloatArray, FloatArray, FloatArray, int, int, int, FloatArray], None]
+SolveOne: TypeAlias = Callable[
+    [FloatArray, float, float, float, float, float, float, float, int, FloatArray], int
+]
+
+
+def warmed_up() -> tuple[SolveRows, SolveOne]:
     """(solve_rows, solve_one), compiled or loaded from numba's on-disk cache.
 
     The first process compiles (seconds) under an exclusive file lock; processes starting at
@@ -459,5 +479,6 @@ def warmed_up():
                 warm()
             finally:
                 fcntl.flock(lock, fcntl.LOCK_UN)
-    compiled = solve_one.overloads.get(tuple(numba.typeof(arg) for arg in one_args))
+    dispatcher: Any = solve_one  # numba's Dispatcher: overloads maps argument types to compiled code
+    compiled = dispatcher.overloads.get(tuple(numba.typeof(arg) for arg in one_args))
     return solve_rows, getattr(compiled, "entry_point", solve_one)

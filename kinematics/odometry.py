@@ -13,14 +13,16 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import numpy.typing as npt
 
+from .arrays import FloatArray
 from .geometry import RoverGeometry, default_geometry
 
 #: Below this heading change per step [rad] the arc integration uses its series expansion.
 SMALL_ANGLE = 1e-6
 
 
-def _wheel_vectors(steer: np.ndarray, rolled: np.ndarray) -> np.ndarray:
+def _wheel_vectors(steer: FloatArray, rolled: FloatArray) -> FloatArray:
     """(N, 8) right-hand sides [r phi cos delta, r phi sin delta] per wheel, interleaved."""
     out = np.empty(steer.shape[:-1] + (8,))
     out[..., 0::2] = rolled * np.cos(steer)
@@ -28,7 +30,7 @@ def _wheel_vectors(steer: np.ndarray, rolled: np.ndarray) -> np.ndarray:
     return out
 
 
-def _least_squares(steer: np.ndarray, rolled: np.ndarray, geometry: RoverGeometry) -> tuple[np.ndarray, np.ndarray]:
+def _least_squares(steer: FloatArray, rolled: FloatArray, geometry: RoverGeometry) -> tuple[FloatArray, FloatArray]:
     b = _wheel_vectors(steer, rolled)
     motion = b @ geometry.odometry_pinv.T
     misfit = b - motion @ geometry.odometry_matrix.T
@@ -36,7 +38,7 @@ def _least_squares(steer: np.ndarray, rolled: np.ndarray, geometry: RoverGeometr
     return motion, residual
 
 
-def _check_wheels(name: str, values) -> np.ndarray:
+def _check_wheels(name: str, values: npt.ArrayLike) -> FloatArray:
     array = np.asarray(values, dtype=float)
     if array.ndim == 0 or array.shape[-1] != 4:
         raise ValueError(f"{name} must have 4 values per row (FL, FR, RL, RR), got shape {array.shape}")
@@ -45,7 +47,8 @@ def _check_wheels(name: str, values) -> np.ndarray:
     return array
 
 
-def forward(steer, wheel_speed, geometry: RoverGeometry | None = None) -> tuple[np.ndarray, np.ndarray]:
+def forward(steer: npt.ArrayLike, wheel_speed: npt.ArrayLike,
+            geometry: RoverGeometry | None = None) -> tuple[FloatArray, FloatArray]:
     """Least-squares body twist from measured wheels.
 
     steer: (4,) or (N, 4) steering angles [rad]; wheel_speed: same shape [rad/s].
@@ -60,7 +63,7 @@ def forward(steer, wheel_speed, geometry: RoverGeometry | None = None) -> tuple[
     return _least_squares(steer_array, speed_array * geometry.wheel_radius, geometry)
 
 
-def integrate_se2(pose: np.ndarray, step: np.ndarray) -> np.ndarray:
+def integrate_se2(pose: FloatArray, step: FloatArray) -> FloatArray:
     """Compose pose (x, y, yaw) with a body-frame step (dx, dy, dtheta) along the exact arc."""
     x, y, yaw = pose
     dx, dy, dtheta = step
@@ -81,9 +84,9 @@ def integrate_se2(pose: np.ndarray, step: np.ndarray) -> np.ndarray:
 class OdometryStep:
     """One update: the body-frame step (dx m, dy m, dtheta rad), each wheel's residual [m], pose."""
 
-    step: np.ndarray
-    residual: np.ndarray
-    pose: np.ndarray
+    step: FloatArray
+    residual: FloatArray
+    pose: FloatArray
 
 
 class Odometry:
@@ -95,11 +98,11 @@ class Odometry:
     of the previous and present steering angles. pose: (x [m], y [m], yaw [rad]) in `odom`.
     """
 
-    def __init__(self, geometry: RoverGeometry | None = None, pose=(0.0, 0.0, 0.0)) -> None:
+    def __init__(self, geometry: RoverGeometry | None = None, pose: npt.ArrayLike = (0.0, 0.0, 0.0)) -> None:
         self.geometry = geometry if geometry is not None else default_geometry()
         self._pose = np.zeros(3)
-        self._last_angle: np.ndarray | None = None
-        self._last_steer: np.ndarray | None = None
+        self._last_angle: FloatArray | None = None
+        self._last_steer: FloatArray | None = None
         self.distance = 0.0
         self.reset(pose)
 
@@ -107,7 +110,7 @@ class Odometry:
     def pose(self) -> tuple[float, float, float]:
         return (float(self._pose[0]), float(self._pose[1]), float(self._pose[2]))
 
-    def reset(self, pose=(0.0, 0.0, 0.0)) -> None:
+    def reset(self, pose: npt.ArrayLike = (0.0, 0.0, 0.0)) -> None:
         """Back to pose (x, y, yaw); the next update() latches the encoders again."""
         pose_array = np.asarray(pose, dtype=float)
         if pose_array.shape != (3,) or not np.all(np.isfinite(pose_array)):
@@ -117,7 +120,7 @@ class Odometry:
         self._last_steer = None
         self.distance = 0.0
 
-    def update(self, steer, wheel_angle) -> OdometryStep:
+    def update(self, steer: npt.ArrayLike, wheel_angle: npt.ArrayLike) -> OdometryStep:
         angle = _check_wheels("wheel_angle", wheel_angle).reshape(4)
         if self._last_angle is None:
             self._last_angle = angle.copy()
@@ -127,12 +130,12 @@ class Odometry:
         self._last_angle = angle.copy()
         return self.update_increments(steer, delta)
 
-    def update_rates(self, steer, wheel_rate, dt: float) -> OdometryStep:
+    def update_rates(self, steer: npt.ArrayLike, wheel_rate: npt.ArrayLike, dt: float) -> OdometryStep:
         if not (np.isfinite(dt) and dt >= 0):
             raise ValueError(f"dt must be a non-negative time [s], got {dt}")
         return self.update_increments(steer, _check_wheels("wheel_rate", wheel_rate).reshape(4) * dt)
 
-    def update_increments(self, steer, delta_angle) -> OdometryStep:
+    def update_increments(self, steer: npt.ArrayLike, delta_angle: npt.ArrayLike) -> OdometryStep:
         steer_now = _check_wheels("steer", steer).reshape(4)
         delta = _check_wheels("delta_angle", delta_angle).reshape(4)
         mean_steer = steer_now if self._last_steer is None else 0.5 * (steer_now + self._last_steer)

@@ -52,7 +52,9 @@ import dataclasses
 import math
 
 import numpy as np
+import numpy.typing as npt
 
+from .arrays import FloatArray
 from .geometry import RoverGeometry
 from .projection import check_policy
 from .solve import Solution, solve
@@ -104,21 +106,21 @@ class ControlOutput:
     for an output not made by a PhaseController.
     """
 
-    steer: np.ndarray
-    wheel_speed: np.ndarray
-    twist: np.ndarray
+    steer: FloatArray
+    wheel_speed: FloatArray
+    twist: FloatArray
     phase: str
     reason: str
     solution: Solution | None = None
     goal_mode: str | None = None
 
     @property
-    def icr_commanded(self) -> np.ndarray:
+    def icr_commanded(self) -> FloatArray:
         """(2,) the ICR the target asked for [m, body frame]; NaN at infinity or without a solution."""
         return _NO_ICR if self.solution is None else self.solution.icr_commanded[0]
 
     @property
-    def icr(self) -> np.ndarray:
+    def icr(self) -> FloatArray:
         """(2,) the ICR after projection onto the mode's admissible set [m]; NaN as icr_commanded."""
         return _NO_ICR if self.solution is None else self.solution.icr[0]
 
@@ -170,7 +172,7 @@ class PhaseController:
         self._confirm_since = 0.0
         self._solution: Solution | None = None
         self._cache: Solution | None = None
-        self._cache_key: tuple | None = None
+        self._cache_key: tuple[object, ...] | None = None
 
     # ------------------------------------------------------------------ settings
     @property
@@ -212,7 +214,7 @@ class PhaseController:
         check_policy(policy)
         self._policy = policy
 
-    def reset(self, steer=None) -> None:
+    def reset(self, steer: npt.ArrayLike | None = None) -> None:
         """Stopped, idle, steering goals at `steer` (4,) [rad] (default zeros). A pending mode
         switch still re-steers before the next motion."""
         if steer is None:
@@ -257,7 +259,8 @@ class PhaseController:
         )
 
     # ------------------------------------------------------------------ the tick
-    def update(self, target, steer_measured, wheel_rate_measured, now: float, dt: float) -> ControlOutput:
+    def update(self, target: npt.ArrayLike, steer_measured: npt.ArrayLike, wheel_rate_measured: npt.ArrayLike,
+               now: float, dt: float) -> ControlOutput:
         """One control tick: target twist [vx m/s, vy m/s, wz rad/s], measured steering (4,) [rad]
         and wheel rates (4,) [rad/s], the time now [s] and the tick period dt [s] (> 0).
         ValueError for non-finite or wrongly shaped input (the state is left as it was)."""
@@ -343,7 +346,8 @@ class PhaseController:
             np.multiply(self._target, self._creep_scale, out=self._twist_set)
         return self.output()
 
-    def _take_inputs(self, target, steer_measured, wheel_rate_measured, dt: float) -> float:
+    def _take_inputs(self, target: npt.ArrayLike, steer_measured: npt.ArrayLike, wheel_rate_measured: npt.ArrayLike,
+                     dt: float) -> float:
         """Validate the inputs, then copy them in (nothing changes on bad input). Returns the
         fastest measured wheel rate |w| [rad/s]."""
         arrays = []
@@ -361,15 +365,18 @@ class PhaseController:
             raise ValueError(f"dt must be a positive finite tick period [s], got {dt!r}")
         np.copyto(self._target, arrays[0])
         np.copyto(self._steer, arrays[1])
-        return max(map(abs, arrays[2].tolist()))
+        fastest: float = max(map(abs, arrays[2].tolist()))
+        return fastest
 
-    def _solve(self, twist: np.ndarray) -> Solution:
+    def _solve(self, twist: FloatArray) -> Solution:
         """kinematics.solve, skipped when mode, policy, twist and steering seed are unchanged."""
         key = (self._mode, self._policy, *twist.tolist(), *self._steer_goal.tolist())
-        if key != self._cache_key:
-            self._cache = solve(self._mode, twist, self.geometry, current_steer=self._steer_goal, policy=self._policy)
+        cached = self._cache
+        if key != self._cache_key or cached is None:  # (a key is stored with its solution: for mypy)
+            cached = solve(self._mode, twist, self.geometry, current_steer=self._steer_goal, policy=self._policy)
+            self._cache = cached
             self._cache_key = key
-        return self._cache
+        return cached
 
     def _creep(self, goal: Solution) -> None:
         """The re-steer wheel goals and twist: zero for joint goals; for a twist-steered rover the

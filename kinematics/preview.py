@@ -31,7 +31,9 @@ import dataclasses
 import math
 
 import numpy as np
+import numpy.typing as npt
 
+from .arrays import FloatArray
 from .geometry import RoverGeometry
 from .phases import ControllerConfig, PhaseController
 from .solve import Solution
@@ -60,12 +62,12 @@ class Preview:
 
     resteer_s: float
     reason: str
-    poses: np.ndarray
-    twist: np.ndarray
+    poses: FloatArray
+    twist: FloatArray
     solution: Solution | None
 
 
-def _vector(name: str, values, size: int, unit: str) -> np.ndarray:
+def _vector(name: str, values: npt.ArrayLike, size: int, unit: str) -> FloatArray:
     try:
         array = np.asarray(values, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -75,7 +77,7 @@ def _vector(name: str, values, size: int, unit: str) -> np.ndarray:
     return array
 
 
-def _positive(name: str, value, upper: float) -> float:
+def _positive(name: str, value: object, upper: float) -> float:
     if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
             and 0.0 < value <= upper):
         raise ValueError(f"{name} must be a number in (0, {upper}] s, got {value!r}")
@@ -84,11 +86,11 @@ def _positive(name: str, value, upper: float) -> float:
 
 def preview(
     mode: str,
-    twist,
+    twist: npt.ArrayLike,
     geometry: RoverGeometry,
-    steer,
+    steer: npt.ArrayLike,
     *,
-    driving=None,
+    driving: npt.ArrayLike | None = None,
     driving_mode: str | None = None,
     policy: str = "paper",
     config: ControllerConfig | None = None,
@@ -178,7 +180,8 @@ def preview(
     )
 
 
-def integrate_twists(twists, durations, start=(0.0, 0.0, 0.0)) -> np.ndarray:
+def integrate_twists(twists: npt.ArrayLike, durations: npt.ArrayLike,
+                     start: npt.ArrayLike = (0.0, 0.0, 0.0)) -> FloatArray:
     """Poses (N + 1, 3) [x m, y m, yaw rad] from `start` (x, y, yaw) under body twists (N, 3)
     [vx m/s, vy m/s, wz rad/s], each held for its duration (N,) [s], along exact SE(2) arcs (a
     series form below SMALL_ANGLE per step). Row 0 is `start`; yaw is not wrapped (it counts
@@ -211,7 +214,7 @@ def integrate_twists(twists, durations, start=(0.0, 0.0, 0.0)) -> np.ndarray:
     return poses
 
 
-def _integrate(twists: np.ndarray, period: float, horizon: float, sample_period: float) -> np.ndarray:
+def _integrate(twists: FloatArray, period: float, horizon: float, sample_period: float) -> FloatArray:
     """Poses [t, x, y, yaw] from the origin under `twists` (N, 3), each held for `period` [s]
     (the last tick cut at the horizon), sampled every sample_period [s] and at the horizon."""
     n = twists.shape[0]

@@ -9,8 +9,9 @@ import numpy as np
 import shapely
 from shapely.geometry import box
 
+from .arrays import FloatArray
 from .geometry import RoverGeometry, default_geometry
-from .modes import Region, get_mode
+from .modes import DriveMode, Region, get_mode
 from .sets import mode_set
 
 _KIND = {
@@ -28,8 +29,8 @@ class RegionPolygon:
 
     kind: str
     region: str
-    exterior: np.ndarray
-    holes: tuple[np.ndarray, ...] = ()
+    exterior: FloatArray
+    holes: tuple[FloatArray, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,13 +45,13 @@ class Regions:
     mode: str
     extent: float
     polygons: tuple[RegionPolygon, ...]
-    segments: tuple[np.ndarray, ...]
-    points: tuple[np.ndarray, ...]
+    segments: tuple[FloatArray, ...]
+    points: tuple[FloatArray, ...]
     headings: tuple[tuple[float, float], ...]
     heading_bands: tuple[str, ...]
 
 
-def regions(mode, geometry: RoverGeometry | None = None, extent: float = 5.0) -> Regions:
+def regions(mode: str | DriveMode, geometry: RoverGeometry | None = None, extent: float = 5.0) -> Regions:
     """The mode's admissible ICR set, clipped to |x|, |y| <= extent [m], ready for drawing."""
     drive_mode = get_mode(mode)
     if not (math.isfinite(extent) and extent > 0):

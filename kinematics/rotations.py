@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from .arrays import FloatArray
+
 Quaternion = tuple[float, float, float, float]
 
 #: A quaternion shorter than this has no direction to normalise [-].
@@ -46,7 +48,7 @@ def quat_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> Quaternion:
     )
 
 
-def quat_from_matrix(rotation: np.ndarray) -> Quaternion:
+def quat_from_matrix(rotation: FloatArray) -> Quaternion:
     """The unit quaternion (w, x, y, z) of a rotation matrix (3, 3).
 
     Shepperd's method: it solves for the largest of |w|, |x|, |y|, |z| first, which keeps the
@@ -67,10 +69,11 @@ def quat_from_matrix(rotation: np.ndarray) -> Quaternion:
     else:
         s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
         q = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    return tuple(float(v) for v in q)  # type: ignore[return-value]
+    w, x, y, z = q
+    return float(w), float(x), float(y), float(z)
 
 
-def matrix_from_quat(wxyz: tuple[float, ...]) -> np.ndarray:
+def matrix_from_quat(wxyz: tuple[float, ...]) -> FloatArray:
     """The rotation matrix (3, 3) of a unit quaternion (w, x, y, z)."""
     w, x, y, z = (float(v) for v in wxyz)
     return np.array(

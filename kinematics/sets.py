@@ -19,6 +19,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 
+from .arrays import BoolArray, FloatArray, IntArray
 from .geometry import RoverGeometry
 from .modes import DriveMode, Region, get_mode
 
@@ -35,7 +36,7 @@ _EDGE_TOLERANCE = 1e-6
 
 
 @functools.lru_cache(maxsize=16)
-def _sector_edges(geometry: RoverGeometry) -> tuple[np.ndarray, np.ndarray]:
+def _sector_edges(geometry: RoverGeometry) -> tuple[FloatArray, FloatArray]:
     """Unit vectors of the admissible directions of (P - p_i): the sector from low + pi/2 to
     high + pi/2, and its opposite. (4, 2) each."""
     low = geometry.steer_limits[:, 0] + 0.5 * math.pi
@@ -45,7 +46,7 @@ def _sector_edges(geometry: RoverGeometry) -> tuple[np.ndarray, np.ndarray]:
     return first, last
 
 
-def wheel_admissible(points: np.ndarray, geometry: RoverGeometry) -> np.ndarray:
+def wheel_admissible(points: FloatArray, geometry: RoverGeometry) -> BoolArray:
     """(N, 4) bool: wheel i can roll perpendicular to (P - p_i) inside its range.
 
     points: (N, 2) finite ICRs in the body frame [m]. With w = P - p_i and the sector [a, b] of
@@ -59,12 +60,14 @@ def wheel_admissible(points: np.ndarray, geometry: RoverGeometry) -> np.ndarray:
     after_first = first[None, :, 0] * wy - first[None, :, 1] * wx
     before_last = wx * last[None, :, 1] - wy * last[None, :, 0]
     distance2 = wx * wx + wy * wy
-    return (after_first * before_last >= -ANGLE_TOLERANCE * distance2) | (distance2 < POINT_TOLERANCE**2)
+    admissible: BoolArray = (after_first * before_last >= -ANGLE_TOLERANCE * distance2) | (distance2 < POINT_TOLERANCE**2)
+    return admissible
 
 
-def in_s_plus(points: np.ndarray, geometry: RoverGeometry) -> np.ndarray:
+def in_s_plus(points: FloatArray, geometry: RoverGeometry) -> BoolArray:
     """(N,) bool: the finite ICRs lie in S+ (closed set)."""
-    return np.all(wheel_admissible(points, geometry), axis=1)
+    inside: BoolArray = np.all(wheel_admissible(points, geometry), axis=1)
+    return inside
 
 
 # -- translation headings ---------------------------------------------------------------------
@@ -111,7 +114,7 @@ def translation_intervals(geometry: RoverGeometry) -> list[tuple[float, float]]:
     return sorted(result)
 
 
-def heading_admissible(heading: np.ndarray, intervals: np.ndarray) -> np.ndarray:
+def heading_admissible(heading: FloatArray, intervals: FloatArray) -> BoolArray:
     """(N,) bool: heading beta [rad] (mod pi) lies in one of the (H, 2) intervals.
 
     The line at beta lies in [lo, hi] (narrower than pi) iff sin(beta - lo) and sin(hi - beta)
@@ -123,7 +126,8 @@ def heading_admissible(heading: np.ndarray, intervals: np.ndarray) -> np.ndarray
         return np.zeros(heading.shape, dtype=bool)
     after_low = np.sin(heading[:, None] - intervals[None, :, 0] + ANGLE_TOLERANCE)
     before_high = np.sin(intervals[None, :, 1] + ANGLE_TOLERANCE - heading[:, None])
-    return np.any(after_low * before_high >= 0.0, axis=1)
+    inside: BoolArray = np.any(after_low * before_high >= 0.0, axis=1)
+    return inside
 
 
 def _heading_band_names(intervals: list[tuple[float, float]]) -> list[str]:
@@ -191,7 +195,7 @@ def s_plus(geometry: RoverGeometry) -> SPlus:
     return SPlus(tuple(components), tuple(bounds), tuple(headings), tuple(_heading_band_names(headings)))
 
 
-def classify(points: np.ndarray, geometry: RoverGeometry, known_admissible: bool = False) -> np.ndarray:
+def classify(points: FloatArray, geometry: RoverGeometry, known_admissible: bool = False) -> IntArray:
     """(N,) Region codes of finite ICRs [m]: NONE outside S+. known_admissible skips that test
     (for points placed on the set by the projection)."""
     splus = s_plus(geometry)
@@ -229,26 +233,26 @@ class ModeSet:
     mode: DriveMode
     geometry: RoverGeometry
     polygons: tuple[tuple[Region, Polygon], ...]
-    seg_start: np.ndarray
-    seg_dir: np.ndarray
-    seg_length: np.ndarray
-    headings: np.ndarray
+    seg_start: FloatArray
+    seg_dir: FloatArray
+    seg_length: FloatArray
+    headings: FloatArray
     heading_bands: tuple[str, ...]
     line_x: float | None
 
     @property
     def has_finite(self) -> bool:
-        return self.seg_start.shape[0] > 0
+        return len(self.seg_start) > 0
 
     @property
     def has_translation(self) -> bool:
-        return self.headings.shape[0] > 0
+        return len(self.headings) > 0
 
-    def contains(self, points: np.ndarray) -> np.ndarray:
+    def contains(self, points: FloatArray) -> BoolArray:
         """(N,) bool: finite ICRs [m] inside the mode's set (closed)."""
         return self.evaluate(points)[0]
 
-    def evaluate(self, points: np.ndarray, known_admissible: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, points: FloatArray, known_admissible: bool = False) -> tuple[BoolArray, IntArray]:
         """(inside (N,) bool, region (N,) int) for finite ICRs [m]."""
         codes = classify(points, self.geometry, known_admissible)
         if not self.has_finite:
@@ -261,14 +265,14 @@ class ModeSet:
         return allowed, codes
 
     @functools.cached_property
-    def allowed_table(self) -> np.ndarray:
+    def allowed_table(self) -> BoolArray:
         """Lookup table: region code -> allowed in this mode."""
         table = np.zeros(len(Region), dtype=bool)
         table[[int(r) for r in self.mode.finite_regions]] = True
         return table
 
 
-def _polygon_edges(polygon: Polygon, extent: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
+def _polygon_edges(polygon: Polygon, extent: float) -> list[tuple[FloatArray, FloatArray, float]]:
     """Boundary edges of a polygon clipped to the build square: drop the square's own sides, turn
     edges that run out to it into rays."""
     pieces = []
@@ -291,7 +295,7 @@ def _polygon_edges(polygon: Polygon, extent: float) -> list[tuple[np.ndarray, np
     return pieces
 
 
-def _line_rays(geometry: RoverGeometry, line_x: float, regions: frozenset[Region]) -> list:
+def _line_rays(geometry: RoverGeometry, line_x: float, regions: frozenset[Region]) -> list[tuple[FloatArray, FloatArray, float]]:
     """The parts of the line x = line_x inside the given S+ components, as rays/segments."""
     splus = s_plus(geometry)
     extent = BUILD_EXTENT
@@ -314,7 +318,7 @@ def _line_rays(geometry: RoverGeometry, line_x: float, regions: frozenset[Region
     return pieces
 
 
-def _mode_headings(mode: DriveMode, splus: SPlus) -> tuple[np.ndarray, tuple[str, ...]]:
+def _mode_headings(mode: DriveMode, splus: SPlus) -> tuple[FloatArray, tuple[str, ...]]:
     intervals, bands = [], []
     for (lo, hi), band in zip(splus.headings, splus.heading_bands):
         if band in mode.headings:

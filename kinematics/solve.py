@@ -8,14 +8,17 @@ import functools
 import math
 import os
 import threading
+from typing import Any, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
 from . import kernel
+from .arrays import BoolArray, FloatArray, IntArray
 from .geometry import RoverGeometry, default_geometry
 from .inverse import ZERO_LINEAR_SPEED, ZERO_YAW_RATE
 from .kernel import POLICY_CODES
-from .modes import get_mode
+from .modes import DriveMode, get_mode
 from .projection import check_policy
 from .sets import mode_set
 
@@ -40,19 +43,20 @@ class Solution:
 
     mode: str
     policy: str
-    twist: np.ndarray
-    icr_commanded: np.ndarray
-    icr: np.ndarray
-    steer: np.ndarray
-    wheel_speed: np.ndarray
-    admissible: np.ndarray
-    scale: np.ndarray
-    region: np.ndarray
+    twist: FloatArray
+    icr_commanded: FloatArray
+    icr: FloatArray
+    steer: FloatArray
+    wheel_speed: FloatArray
+    admissible: BoolArray
+    scale: FloatArray
+    region: IntArray
 
     def __len__(self) -> int:
-        return self.twist.shape[0]
+        rows: int = self.twist.shape[0]
+        return rows
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> FloatArray | BoolArray | IntArray:
         # Called only for a name the instance does not hold yet: an array field of a solve()
         # result, made from the buffer once and then kept like any other field.
         state = self.__dict__
@@ -82,7 +86,7 @@ class Solution:
 _ARRAY_FIELDS = frozenset(name for name, _ in kernel.FIELDS)
 
 
-def _solution(mode: str, policy: str, buffer: np.ndarray, rows: int = 1) -> Solution:
+def _solution(mode: str, policy: str, buffer: FloatArray, rows: int = 1) -> Solution:
     """The Solution of a kernel output buffer of `rows` rows. The frozen dataclass's __init__
     would take all eight arrays; the fields come from the buffer when read instead."""
     solution = object.__new__(Solution)
@@ -95,9 +99,10 @@ def _solution(mode: str, policy: str, buffer: np.ndarray, rows: int = 1) -> Solu
     return solution
 
 
-def _one_twist(twist) -> np.ndarray | None:
+def _one_twist(twist: Any) -> FloatArray | None:
     """The common single command, a (3,) float array or three numbers, as a (1, 3) array without
-    numpy's general conversion (the larger part of a single call's cost); None otherwise."""
+    numpy's general conversion (the larger part of a single call's cost); None otherwise.
+    (Any: the exact-type tests below are what decide, and mypy does not narrow by `type() in`.)"""
     if type(twist) is np.ndarray:
         if twist.shape != (3,) or twist.dtype != np.float64:
             return None
@@ -116,7 +121,7 @@ def _one_twist(twist) -> np.ndarray | None:
 _PLAIN = (float, int)
 
 
-def _as_twists(twist) -> np.ndarray:
+def _as_twists(twist: npt.ArrayLike) -> FloatArray:
     one = _one_twist(twist)
     if one is not None:
         return one
@@ -139,7 +144,7 @@ def _as_twists(twist) -> np.ndarray:
 _NO_STEER = np.zeros((1, 4))  # the kernel only reads it
 
 
-def _as_steer(current_steer, rows: int) -> np.ndarray:
+def _as_steer(current_steer: npt.ArrayLike | None, rows: int) -> FloatArray:
     """(1, 4) or (rows, 4) contiguous steering angles [rad]; one row serves every command."""
     if current_steer is None:
         return _NO_STEER
@@ -151,7 +156,7 @@ def _as_steer(current_steer, rows: int) -> np.ndarray:
     return _kernel_ready(array.reshape(-1, 4))
 
 
-def _kernel_ready(array: np.ndarray) -> np.ndarray:
+def _kernel_ready(array: FloatArray) -> FloatArray:
     """C-contiguous and writeable: other layouts, and read-only arrays, are other types to numba,
     each a compile of its own."""
     if array.flags.c_contiguous and array.flags.writeable:
@@ -159,7 +164,7 @@ def _kernel_ready(array: np.ndarray) -> np.ndarray:
     return np.array(array, order="C")
 
 
-def icr_of(twist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def icr_of(twist: FloatArray) -> tuple[FloatArray, BoolArray, BoolArray]:
     """ICR (N, 2) = (-vy/wz, vx/wz) [m], and masks (is_zero, is_translation).
 
     Where wz is (numerically) zero the ICR is at infinity: NaN, and the row is a translation
@@ -175,7 +180,8 @@ def icr_of(twist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return icr, is_zero, is_translation
 
 
-def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None, policy: str = "paper") -> Solution:
+def solve(mode: str | DriveMode, twist: npt.ArrayLike, geometry: RoverGeometry | None = None,
+          current_steer: npt.ArrayLike | None = None, policy: str = "paper") -> Solution:
     """Solve body twists into the eight joint goals of one drive mode.
 
     mode: a name from DRIVE_MODES. twist: (3,) or (N, 3) [vx m/s forward +, vy m/s left +,
@@ -196,6 +202,10 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
     # that is not a number (a row of a 2-D array, a word); that, a count that is not three
     # (four), or a NaN the kernel finds sends the call the general way below, which validates
     # everything and names what is wrong.
+    # The short way tests exact runtime types (type() is, type() in), which mypy does not narrow
+    # a union by: it reads the command and the steering as Any.
+    given: Any = twist
+    given_steer: Any = current_steer
     try:
         if geometry is None and policy == "paper":  # the common call: a lookup by the mode alone
             table, code, name, size = _PREPARED_DEFAULT[mode]
@@ -205,17 +215,17 @@ def solve(mode, twist, geometry: RoverGeometry | None = None, current_steer=None
         table = None
     # (An array is looked at only when it holds three numbers: tolist() of a batch would cost
     # more than solving it.)
-    if table is not None and ((type(twist) is _NDARRAY and twist.size == 3) or type(twist) in _SEQUENCES):
+    if table is not None and ((type(given) is _NDARRAY and given.size == 3) or type(given) in _SEQUENCES):
         buffer = _empty(size)
         try:
-            vx, vy, wz = twist.tolist() if type(twist) is _NDARRAY else twist
-            if current_steer is None:
+            vx, vy, wz = given.tolist() if type(given) is _NDARRAY else given
+            if given_steer is None:
                 status = _ONE(table, vx, vy, wz, 0.0, 0.0, 0.0, 0.0, code, buffer)
             else:
-                if type(current_steer) is _NDARRAY:
-                    s0, s1, s2, s3 = current_steer.tolist()
-                elif type(current_steer) in _SEQUENCES:
-                    s0, s1, s2, s3 = current_steer
+                if type(given_steer) is _NDARRAY:
+                    s0, s1, s2, s3 = given_steer.tolist()
+                elif type(given_steer) in _SEQUENCES:
+                    s0, s1, s2, s3 = given_steer
                 else:  # a string, a set, a generator: the general way names it
                     raise TypeError
                 status = _ONE(table, vx, vy, wz, s0, s1, s2, s3, code, buffer)
@@ -244,16 +254,17 @@ _OK = kernel.OK
 _SEQUENCES = (list, tuple)
 
 
+_Prepared: TypeAlias = tuple[FloatArray, int, str, int]
 #: (mode, geometry, policy) as a caller passed them -> (packed table, policy code, mode name,
 #: single-call buffer length), for arguments that passed validation; cleared when it grows
 #: past _PREPARED_MAX.
-_PREPARED: dict = {}
+_PREPARED: dict[tuple[str | DriveMode, RoverGeometry | None, str], _Prepared] = {}
 #: The same for the default geometry and policy, by mode alone.
-_PREPARED_DEFAULT: dict = {}
+_PREPARED_DEFAULT: dict[str | DriveMode, _Prepared] = {}
 _PREPARED_MAX = 64
 
 
-def _prepare(mode, geometry: RoverGeometry | None, policy: str) -> tuple[np.ndarray, int, str, int]:
+def _prepare(mode: str | DriveMode, geometry: RoverGeometry | None, policy: str) -> _Prepared:
     """Validate mode and policy (ValueError naming them) and pack the mode set once."""
     drive_mode = get_mode(mode)
     check_policy(policy)
@@ -297,8 +308,8 @@ def _pool() -> concurrent.futures.ThreadPoolExecutor:
         return _POOL
 
 
-def _run_kernel(table: np.ndarray, command: np.ndarray, steer_now: np.ndarray, policy_code: int,
-                buffer: np.ndarray) -> None:
+def _run_kernel(table: FloatArray, command: FloatArray, steer_now: FloatArray, policy_code: int,
+                buffer: FloatArray) -> None:
     """kernel.solve_rows over all rows into buffer; large batches in row ranges on threads
     (same results: every row is solved on its own, into its own places in the buffer)."""
     rows = command.shape[0]
@@ -317,21 +328,26 @@ def _run_kernel(table: np.ndarray, command: np.ndarray, steer_now: np.ndarray, p
 
 
 @functools.lru_cache(maxsize=64)
-def _packed(mode: str, geometry: RoverGeometry) -> np.ndarray:
+def _packed(mode: str, geometry: RoverGeometry) -> FloatArray:
     return kernel.pack(mode_set(mode, geometry))
 
 
-_ROWS = _ONE = None  # kernel.solve_rows and kernel.solve_one once compiled or loaded
+#: kernel.solve_rows and kernel.solve_one once compiled or loaded by _warm() (the functions as
+#: defined until then; solve calls them only after _prepare has warmed them up).
+_ROWS: kernel.SolveRows = kernel.solve_rows
+_ONE: kernel.SolveOne = kernel.solve_one
+_WARMED = False
 
 
 def _warm() -> None:
     """Compile the kernel, or load it from numba's cache, on the first call that needs it."""
-    global _ROWS, _ONE
-    if _ONE is None:
+    global _ROWS, _ONE, _WARMED
+    if not _WARMED:
         _ROWS, _ONE = kernel.warmed_up()
+        _WARMED = True
 
 
-def admissible(mode, icr_points, geometry: RoverGeometry | None = None) -> np.ndarray:
+def admissible(mode: str | DriveMode, icr_points: npt.ArrayLike, geometry: RoverGeometry | None = None) -> BoolArray:
     """(N,) bool: finite ICR points [m, body frame] lie in the mode's admissible set."""
     drive_mode = get_mode(mode)
     geometry = geometry if geometry is not None else default_geometry()

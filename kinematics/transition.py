@@ -12,9 +12,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import numpy.typing as npt
 
 from .geometry import RoverGeometry, default_geometry
 from .modes import CONTINUOUS_NEIGHBOURS, Region
+from .solve import Solution
 
 #: A steering-goal change above this needs a stop and re-steer [rad] (about 20 deg).
 STEER_JUMP_THRESHOLD = 0.35
@@ -44,8 +46,8 @@ def regions_joined(region_from: int, region_to: int) -> bool:
 
 
 def plan_transition(
-    steer_now,
-    solution,
+    steer_now: npt.ArrayLike,
+    solution: Solution,
     geometry: RoverGeometry | None = None,
     previous_region: int | None = None,
     mode_changed: bool = False,

@@ -14,19 +14,21 @@ import math
 import numpy as np
 import shapely
 
+from .arrays import FloatArray
 from .geometry import RoverGeometry
-from .modes import DRIVE_MODES, get_mode
+from .modes import DRIVE_MODES, DriveMode, get_mode
 from .sets import in_s_plus, mode_set, wheel_admissible
 
 
-def _piece_distance(start: np.ndarray, direction: np.ndarray, length: np.ndarray) -> np.ndarray:
+def _piece_distance(start: FloatArray, direction: FloatArray, length: FloatArray) -> FloatArray:
     """(N,) distance [m] from the origin to each piece P = start + t * direction, t in [0, length]."""
     along = np.clip(-np.sum(start * direction, axis=1), 0.0, length)
     nearest = start + along[:, None] * direction
-    return np.hypot(nearest[:, 0], nearest[:, 1])
+    distance: FloatArray = np.hypot(nearest[:, 0], nearest[:, 1])
+    return distance
 
 
-def min_turn_radius(mode, geometry: RoverGeometry) -> float:
+def min_turn_radius(mode: str | DriveMode, geometry: RoverGeometry) -> float:
     """Smallest distance [m] from the body origin to an admissible finite ICR of `mode`;
     0 when the mode can turn on the spot, math.inf when it has no finite ICR at all (or, for
     in-place mode, when the steering ranges cannot reach the origin).
@@ -45,7 +47,7 @@ def min_turn_radius(mode, geometry: RoverGeometry) -> float:
     return float(np.min(_piece_distance(sets.seg_start, sets.seg_dir, sets.seg_length)))
 
 
-def unreachable_mode_problem(mode, geometry: RoverGeometry) -> str | None:
+def unreachable_mode_problem(mode: str | DriveMode, geometry: RoverGeometry) -> str | None:
     """Why the wheels of `geometry` cannot drive `mode`, or None when they can. Only in-place
     mode can be out of reach: its set is the body origin by definition, and ranges that cannot
     point every wheel square to its radius from the centre (+-45 deg on a long, narrow rover)
