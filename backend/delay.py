@@ -177,7 +177,7 @@ class DelayedBackend(Backend):
         # Outside the lock: the inner backend takes its own.
         for _, kind, command in due_out:
             try:  # one refused item must not lose the ones after it (an e-stop among them)
-                if kind == _SEND:
+                if command is not None:  # a send: the only traffic that carries a command
                     self._inner.send(dataclasses.replace(command, stamp=self._clock()))
                 elif kind == _STOP:
                     self._inner.stop()

@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 WHEEL_NAMES: tuple[str, str, str, str] = ("fl", "fr", "rl", "rr")
 
@@ -28,7 +29,7 @@ class ArmRefused(RuntimeError):
     connected, or the backend's e-stop is latched)."""
 
 
-def _as_four(name: str, values: Any) -> np.ndarray:
+def _as_four(name: str, values: Any) -> npt.NDArray[np.float64]:
     array = np.asarray(values, dtype=float).reshape(-1)
     if array.shape != (4,):
         raise ValueError(f"{name} must have 4 values (FL, FR, RL, RR), got shape {np.shape(values)}")
@@ -51,9 +52,9 @@ class WheelCommand:
     stamp: time.monotonic() when the command was made [s]; backends refuse stale commands.
     """
 
-    steer: np.ndarray
-    wheel_speed: np.ndarray
-    twist: np.ndarray
+    steer: npt.NDArray[np.float64]
+    wheel_speed: npt.NDArray[np.float64]
+    twist: npt.NDArray[np.float64]
     mode: str | None
     stamp: float
 
@@ -91,7 +92,7 @@ class Pose3D:
     pitch: float
     yaw: float
 
-    def as_array(self) -> np.ndarray:
+    def as_array(self) -> npt.NDArray[np.float64]:
         return np.array([self.x, self.y, self.z, self.roll, self.pitch, self.yaw])
 
     def as_tuple(self) -> tuple[float, float, float, float, float, float]:
@@ -113,11 +114,11 @@ class Telemetry:
 
     stamp: float
     received: float
-    steer: np.ndarray
-    wheel_angle: np.ndarray
-    wheel_rate: np.ndarray
+    steer: npt.NDArray[np.float64]
+    wheel_angle: npt.NDArray[np.float64]
+    wheel_rate: npt.NDArray[np.float64]
     truth_pose: Pose3D | None = None
-    truth_twist: np.ndarray | None = None
+    truth_twist: npt.NDArray[np.float64] | None = None
     rover_odometry: tuple[float, float, float] | None = None
 
 

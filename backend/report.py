@@ -27,7 +27,9 @@ NOT_STARTED: dict[str, Any] = {
 }
 
 
-def published_status(health: BackendHealth | None, status: BackendStatus | None, telemetry_age: float | None) -> dict:
+def published_status(
+    health: BackendHealth | None, status: BackendStatus | None, telemetry_age: float | None
+) -> dict[str, Any]:
     """The published form of one tick's `health` and the latest full `status` (its details).
 
     telemetry_age [s] stands in when the health has none; health None: NOT_STARTED (a copy);
@@ -48,7 +50,7 @@ def published_status(health: BackendHealth | None, status: BackendStatus | None,
     }
 
 
-def published_details(status: BackendStatus) -> dict:
+def published_details(status: BackendStatus) -> dict[str, Any]:
     """The status's `details`: terrain and soil first, then the diagnostics, then the shadow (the
     order the simulation's and the shadowed backend's reports have always had)."""
     details: dict[str, Any] = {}

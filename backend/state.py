@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
+from typing import Any
 
 from backend.report import StatusFacts, status_facts
 
@@ -66,7 +67,7 @@ class RoverState:
     odometry_pose: tuple[float, float, float]
     rover_odometry_pose: tuple[float, float, float] | None
     wheels: tuple[WheelState, ...]
-    backend: dict
+    backend: dict[str, Any]
     distance_travelled: float  # along the truth path (odometry path when no truth) [m]
     odometry_error: float | None  # |odometry - truth| in the plane [m], None without truth
     trace_epoch: int  # increments when the traces are cleared or the rover is reset
