@@ -62,7 +62,9 @@ def steer_for_velocity(
     return steer, wheel_speed
 
 
-def desaturate(wheel_speed: FloatArray, twist: FloatArray, max_wheel_speed: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def desaturate(
+    wheel_speed: FloatArray, twist: FloatArray, max_wheel_speed: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Scale each row's four speeds, and its twist, by one factor so max |omega_i| <= cap.
 
     Steering angles and the ICR do not change. Returns (wheel_speed, twist, scale (N,)).

@@ -142,7 +142,9 @@ def _heading_ok(t: FloatArray, vx: float, vy: float) -> bool:
 
 
 @_jit
-def _evaluate(t: FloatArray, vx: float, vy: float, wz: float, known_admissible: bool) -> tuple[bool, int, float, float]:
+def _evaluate(
+    t: FloatArray, vx: float, vy: float, wz: float, known_admissible: bool
+) -> tuple[bool, int, float, float]:
     """(admissible, region, icr x, icr y) of a twist, the ICR NaN if none. A zero twist is
     admissible with region NONE; a translation is tested on the mode's heading bands."""
     if abs(wz) > ZERO_YAW_RATE:
@@ -190,7 +192,9 @@ def _nearest_velocity(t: FloatArray, vx: float, vy: float) -> tuple[float, float
 
 
 @_jit
-def _nearest_point(t: FloatArray, x: float, y: float, wz: float, scratch: FloatArray, at: int) -> tuple[float, float]:
+def _nearest_point(
+    t: FloatArray, x: float, y: float, wz: float, scratch: FloatArray, at: int
+) -> tuple[float, float]:
     """Nearest point of the mode's finite set to (x, y) (policy "paper", see projection): the
     clamped foot on each boundary piece; ties (TIE_TOLERANCE) go to forward motion, then to
     the ICR ahead, then to the first piece. scratch[at:at + K]: work space."""
@@ -302,9 +306,10 @@ def field(buffer: FloatArray, rows: int, name: str) -> FloatArray | BoolArray | 
 
 
 @_jit
-def _solve_range(t: FloatArray, twist: FloatArray, twist_at: int, steer_now: FloatArray, steer_at: int,
-                 steer_stride: int, policy: int, first: int, stop: int, out: FloatArray, n: int, scratch: FloatArray,
-                 scratch_at: int) -> None:
+def _solve_range(
+    t: FloatArray, twist: FloatArray, twist_at: int, steer_now: FloatArray, steer_at: int, steer_stride: int,
+    policy: int, first: int, stop: int, out: FloatArray, n: int, scratch: FloatArray, scratch_at: int,
+) -> None:
     """Solve rows first..stop-1 into out, a field-major buffer of n rows (layout FIELDS).
 
     Row r's command [vx m/s, vy m/s, wz rad/s] is twist[twist_at + 3 r:][:3], its present

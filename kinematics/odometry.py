@@ -30,7 +30,9 @@ def _wheel_vectors(steer: FloatArray, rolled: FloatArray) -> FloatArray:
     return out
 
 
-def _least_squares(steer: FloatArray, rolled: FloatArray, geometry: RoverGeometry) -> tuple[FloatArray, FloatArray]:
+def _least_squares(
+    steer: FloatArray, rolled: FloatArray, geometry: RoverGeometry
+) -> tuple[FloatArray, FloatArray]:
     b = _wheel_vectors(steer, rolled)
     motion = b @ geometry.odometry_pinv.T
     misfit = b - motion @ geometry.odometry_matrix.T

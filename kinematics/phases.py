@@ -259,8 +259,10 @@ class PhaseController:
         )
 
     # ------------------------------------------------------------------ the tick
-    def update(self, target: npt.ArrayLike, steer_measured: npt.ArrayLike, wheel_rate_measured: npt.ArrayLike,
-               now: float, dt: float) -> ControlOutput:
+    def update(
+        self, target: npt.ArrayLike, steer_measured: npt.ArrayLike, wheel_rate_measured: npt.ArrayLike,
+        now: float, dt: float,
+    ) -> ControlOutput:
         """One control tick: target twist [vx m/s, vy m/s, wz rad/s], measured steering (4,) [rad]
         and wheel rates (4,) [rad/s], the time now [s] and the tick period dt [s] (> 0).
         ValueError for non-finite or wrongly shaped input (the state is left as it was)."""
@@ -346,8 +348,9 @@ class PhaseController:
             np.multiply(self._target, self._creep_scale, out=self._twist_set)
         return self.output()
 
-    def _take_inputs(self, target: npt.ArrayLike, steer_measured: npt.ArrayLike, wheel_rate_measured: npt.ArrayLike,
-                     dt: float) -> float:
+    def _take_inputs(
+        self, target: npt.ArrayLike, steer_measured: npt.ArrayLike, wheel_rate_measured: npt.ArrayLike, dt: float
+    ) -> float:
         """Validate the inputs, then copy them in (nothing changes on bad input). Returns the
         fastest measured wheel rate |w| [rad/s]."""
         arrays = []

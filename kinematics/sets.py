@@ -60,7 +60,9 @@ def wheel_admissible(points: FloatArray, geometry: RoverGeometry) -> BoolArray:
     after_first = first[None, :, 0] * wy - first[None, :, 1] * wx
     before_last = wx * last[None, :, 1] - wy * last[None, :, 0]
     distance2 = wx * wx + wy * wy
-    admissible: BoolArray = (after_first * before_last >= -ANGLE_TOLERANCE * distance2) | (distance2 < POINT_TOLERANCE**2)
+    admissible: BoolArray = (
+        (after_first * before_last >= -ANGLE_TOLERANCE * distance2) | (distance2 < POINT_TOLERANCE**2)
+    )
     return admissible
 
 
@@ -295,7 +297,9 @@ def _polygon_edges(polygon: Polygon, extent: float) -> list[tuple[FloatArray, Fl
     return pieces
 
 
-def _line_rays(geometry: RoverGeometry, line_x: float, regions: frozenset[Region]) -> list[tuple[FloatArray, FloatArray, float]]:
+def _line_rays(
+    geometry: RoverGeometry, line_x: float, regions: frozenset[Region]
+) -> list[tuple[FloatArray, FloatArray, float]]:
     """The parts of the line x = line_x inside the given S+ components, as rays/segments."""
     splus = s_plus(geometry)
     extent = BUILD_EXTENT

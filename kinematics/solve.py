@@ -347,7 +347,9 @@ def _warm() -> None:
         _WARMED = True
 
 
-def admissible(mode: str | DriveMode, icr_points: npt.ArrayLike, geometry: RoverGeometry | None = None) -> BoolArray:
+def admissible(
+    mode: str | DriveMode, icr_points: npt.ArrayLike, geometry: RoverGeometry | None = None
+) -> BoolArray:
     """(N,) bool: finite ICR points [m, body frame] lie in the mode's admissible set."""
     drive_mode = get_mode(mode)
     geometry = geometry if geometry is not None else default_geometry()
