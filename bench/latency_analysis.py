@@ -28,7 +28,6 @@ from backend.state import Phase, RoverState, WheelState
 from bench.latency_load import Session
 from bench.live import cpu_seconds, ms, start_timer, timer_result
 from kinematics import RoverGeometry, integrate_se2
-from kinematics.inverse import wheel_velocities
 from recording import SessionRecorder
 
 #: The synthesised recording: a steady left arc [vx m/s, vy m/s, wz rad/s] between two idle
@@ -50,7 +49,9 @@ def synthesise_recording(directory: Path, seconds: float, rate_hz: float) -> str
     recorder.start({"session": "sim", "backend": "sim", "wheel_set": SYNTH_WHEEL_SET, "soil": None,
                     "note": "synthesised by archimede bench latency"})
     twist = np.array(SYNTH_TWIST)
-    velocity = wheel_velocities(twist[None, :], geometry)[0]
+    # Each wheel's contact velocity v_i = (vx - wz y_i, vy + wz x_i) [m/s].
+    x, y = geometry.wheel_positions.T
+    velocity = np.column_stack([twist[0] - twist[2] * y, twist[1] + twist[2] * x])
     steer = np.arctan2(velocity[:, 1], velocity[:, 0])
     rate = np.hypot(velocity[:, 0], velocity[:, 1]) / geometry.wheel_radius
     dt = 1.0 / rate_hz

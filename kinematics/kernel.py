@@ -23,8 +23,6 @@ from typing import Any, TypeAlias, TypeVar
 import numpy as np
 
 from .arrays import BoolArray, FloatArray, IntArray
-
-from .inverse import WHEEL_STILL_SPEED, ZERO_LINEAR_SPEED, ZERO_YAW_RATE
 from .projection import MIRROR_BIAS, TIE_TOLERANCE
 from .sets import ANGLE_TOLERANCE, INNER_MARGIN, POINT_TOLERANCE, ModeSet, s_plus
 
@@ -34,6 +32,12 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
     numba = None
 
 COMPILED = numba is not None
+
+#: A twist whose components are all below these is a zero command [m/s], [rad/s].
+ZERO_LINEAR_SPEED = 1e-9
+ZERO_YAW_RATE = 1e-9
+#: A wheel whose contact point moves slower than this keeps its steering angle [m/s].
+WHEEL_STILL_SPEED = 1e-9
 
 _Function = TypeVar("_Function", bound=Callable[..., Any])
 
@@ -371,7 +375,7 @@ def _solve_range(
             forwards = turn < math.pi  # else the wheel points the other way and runs backwards
             offset = turn if forwards else turn - math.pi
             span = hi - lo
-            if offset > span:  # past the range: the nearer end (see inverse.steer_for_velocity)
+            if offset > span:  # past the range: the nearer end (as the tests' numpy oracle does)
                 if math.pi - offset < offset - span:
                     offset = 0.0
                     forwards = not forwards

@@ -16,8 +16,7 @@ import numpy.typing as npt
 from . import kernel
 from .arrays import BoolArray, FloatArray, IntArray
 from .geometry import RoverGeometry, default_geometry
-from .inverse import ZERO_LINEAR_SPEED, ZERO_YAW_RATE
-from .kernel import POLICY_CODES
+from .kernel import POLICY_CODES, ZERO_LINEAR_SPEED, ZERO_YAW_RATE
 from .modes import DriveMode, get_mode
 from .projection import check_policy
 from .sets import mode_set

@@ -198,8 +198,8 @@ def test_parallel_mode_clamps_heading_into_its_bands():
     assert achieved == pytest.approx(88.0, abs=1e-6)
 
 
-def test_velocity_a_hair_below_the_low_limit_goes_to_the_limit_rolling_forwards():
-    from kinematics.inverse import steer_for_velocity
+def test_the_numpy_oracle_puts_a_velocity_a_hair_below_the_low_limit_at_the_limit_rolling_forwards():
+    from tests.kinematics.numpy_ik import steer_for_velocity
 
     low = G.steer_limits[2, 0]  # RL: -33.66 deg
     angles = np.array([low - 1e-9, low + 1e-9, low - 1e-9 + np.pi])

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from kinematics import DRIVE_MODES, RoverGeometry, admissible, forward, solve
-from kinematics.inverse import ZERO_YAW_RATE
+from kinematics.kernel import ZERO_YAW_RATE
+from tests.kinematics.numpy_ik import desaturate, steer_for_velocity, wheel_velocities
 
 G = RoverGeometry.archimede()
 MODES = st.sampled_from(sorted(DRIVE_MODES))
@@ -98,6 +99,20 @@ def test_projecting_an_achieved_twist_again_leaves_it_unchanged(mode, policy, ba
     again = solve(mode, sol.twist, policy=policy)
     assert np.all(again.admissible)
     np.testing.assert_allclose(again.twist, sol.twist, atol=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(mode=MODES, policy=POLICY, batch=twists, steer=steers)
+def test_the_kernel_s_ik_is_the_numpy_oracle_s_on_the_achieved_twist(mode, policy, batch, steer):
+    """The kernel's steering and wheel speeds against tests/kinematics/numpy_ik.py's, from the
+    twist the kernel achieved (its projection is tested above; this checks the IK behind it)."""
+    sol = solve(mode, batch, current_steer=steer, policy=policy)
+    oracle_steer, oracle_speed = steer_for_velocity(wheel_velocities(sol.twist, G), G, np.broadcast_to(steer, sol.steer.shape))
+    speed, _, scale = desaturate(oracle_speed, sol.twist, G.max_wheel_speed)
+    moving = np.abs(oracle_speed) > 0.0
+    np.testing.assert_allclose(np.where(moving, sol.steer, 0.0), np.where(moving, oracle_steer, 0.0), atol=1e-9)
+    np.testing.assert_allclose(sol.wheel_speed, speed, atol=1e-9)
+    np.testing.assert_allclose(scale, 1.0, rtol=1e-12)  # the achieved twist is within the cap already
 
 
 @settings(max_examples=300, deadline=None)

@@ -1,4 +1,6 @@
-"""Inverse kinematics: body twist -> steering angles and wheel speeds, and desaturation."""
+"""A readable numpy inverse kinematics (body twist -> steering angles and wheel speeds, and
+desaturation), kept in the tests as an oracle independent of the IK that runs, the row-by-row
+kernel in kinematics/kernel.py (test_properties compares the two on random commands)."""
 
 from __future__ import annotations
 
@@ -6,14 +8,9 @@ import math
 
 import numpy as np
 
-from .arrays import FloatArray
-from .geometry import RoverGeometry
-
-#: A twist whose components are all below these is a zero command [m/s], [rad/s].
-ZERO_LINEAR_SPEED = 1e-9
-ZERO_YAW_RATE = 1e-9
-#: A wheel whose contact point moves slower than this keeps its steering angle [m/s].
-WHEEL_STILL_SPEED = 1e-9
+from kinematics import RoverGeometry
+from kinematics.arrays import FloatArray
+from kinematics.kernel import WHEEL_STILL_SPEED
 
 
 def wheel_velocities(twist: FloatArray, geometry: RoverGeometry) -> FloatArray:
