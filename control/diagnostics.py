@@ -1,6 +1,7 @@
 """The control loop's timing statistics: how late each tick started behind its schedule and how
 long it computed [s], kept in preallocated rings over the last DIAGNOSTIC_WINDOW ticks, with the
-counts of skipped ticks (overruns) and of ticks that failed with an error.
+counts of skipped ticks (overruns) and of ticks that failed with an error. The window is long
+enough for a 30 s bench window and its p99.9 (`archimede bench hostile`).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import threading
 import numpy as np
 
 #: How many recent ticks the jitter statistics cover.
-DIAGNOSTIC_WINDOW = 2048
+DIAGNOSTIC_WINDOW = 8192
 
 
 class Diagnostics:
@@ -40,7 +41,7 @@ class Diagnostics:
 
     def report(self, ticks: int, window_s: float | None = None) -> dict:
         """Statistics over the last `window_s` [s] (at most DIAGNOSTIC_WINDOW ticks, the default):
-        p50, p99 and max of the lateness and the compute time per tick [s]; ticks: how many
+        p50, p99, p99.9 and max of the lateness and the compute time per tick [s]; ticks: how many
         ticks the loop has published."""
         with self._lock:
             count = min(self._index, DIAGNOSTIC_WINDOW)
@@ -64,8 +65,8 @@ class Diagnostics:
 
 
 def _stats(values: np.ndarray) -> dict:
-    """p50, p99 and max of `values` [s], or None each when there are none."""
+    """p50, p99, p99.9 and max of `values` [s], or None each when there are none."""
     if values.size == 0:
-        return {"p50": None, "p99": None, "max": None}
-    p50, p99 = np.percentile(values, [50, 99])
-    return {"p50": float(p50), "p99": float(p99), "max": float(values.max())}
+        return {"p50": None, "p99": None, "p999": None, "max": None}
+    p50, p99, p999 = np.percentile(values, [50, 99, 99.9])
+    return {"p50": float(p50), "p99": float(p99), "p999": float(p999), "max": float(values.max())}

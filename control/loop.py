@@ -92,7 +92,7 @@ class ControlLoop:
         self._phase = Phase.FAULT
         self._message = "waiting for telemetry"
         self._mode_generation_seen = 0
-        self._request_seq_seen = 0
+        self._request_seq_seen = self._estop_generation_seen = 0
 
         self._publisher = Publisher(geometry, self._t0, backend.status)
         self._diagnostics = Diagnostics(config.control_rate_hz, self._period)
@@ -158,7 +158,7 @@ class ControlLoop:
         self._publish(self._clock())
 
     def add_listener(self, callback: Callable[[], None]) -> None:
-        """Call `callback()` from the loop thread after a tick that picked up a new drive request."""
+        """Call `callback()` from the loop thread after a tick that picked up a new drive request or e-stop."""
         self._publisher.add_listener(callback)
 
     def remove_listener(self, callback: Callable[[], None]) -> None:
@@ -400,7 +400,7 @@ class ControlLoop:
         self._publish(self._clock())
 
     def _tick_once(self, now: float) -> bool:
-        """One control step at loop time `now` [s]; True when it picked up a new drive request."""
+        """One control step at loop time `now` [s]; True when it picked up a new drive request or e-stop."""
         if self._mailbox.pending:
             self._mailbox.apply_queued()
         with self._lock:
@@ -444,8 +444,8 @@ class ControlLoop:
         self._predictor.predict(now, self._estimator.pose, self._estimator.telemetry_age, delay)
 
         self._publish(now)
-        picked_up = inputs.request_seq != self._request_seq_seen
-        self._request_seq_seen = inputs.request_seq
+        picked_up = inputs.request_seq != self._request_seq_seen or estop_generation != self._estop_generation_seen
+        self._request_seq_seen, self._estop_generation_seen = inputs.request_seq, estop_generation
         return picked_up
 
     def _command(self, overtaken: bool, source: str | None, now: float) -> WheelCommand:

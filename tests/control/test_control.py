@@ -395,3 +395,20 @@ def test_settings_precedence_file_then_env_then_flags(monkeypatch, tmp_path):
     assert (settings.server.port, settings.control.mode, settings.control.watchdog_s) == (9002, "lateral", 0.2)
     with pytest.raises(ValueError, match="does not exist"):
         Settings(config_file=tmp_path / "missing.toml")
+
+
+def test_the_tick_that_latches_an_e_stop_wakes_the_state_stream(backend):
+    """The state hub sends a state at once after a tick that calls the listeners: a viewer sees
+    an e-stop within a tick, not up to a 30 Hz period later (issue 20)."""
+    control = ControlLoop(backend, GEOMETRY, ControlConfig())
+    woken: list[bool] = []
+    control.add_listener(lambda: woken.append(control.snapshot().estop))
+    for _ in range(3):
+        control.step()  # nothing new: nobody is woken
+    assert woken == []
+    control.estop("test")
+    control.step()
+    assert woken == [True]
+    control.step()  # the same e-stop, still latched: not news
+    assert woken == [True]
+    control.stop()
