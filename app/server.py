@@ -32,8 +32,10 @@ from backend.jsonable import plain
 from . import relay
 from .api import openapi
 from .api.routes import ROUTERS, analysis, calibration, estop, recordings, replay, teleop
+from .collector import Collector
 from .foxglove_live import FoxgloveBridge, bind_socket
 from .guard import HostOriginGuard
+from .limits import ExpensiveLimit
 from .page import PageFiles, frontend_dir
 from .hub import StateHub
 from .runtime import BackendFactory, Runtime
@@ -197,13 +199,19 @@ def create_app(
         app.state.hub = hub
         hub.start()
         foxglove = None
+        collector = Collector()
+        app.state.collector = collector
         try:
             if settings.foxglove.foxglove_port is not None:
                 foxglove = FoxgloveBridge(settings, runtime.control, runtime.geometry, foxglove_socket)
                 await asyncio.to_thread(foxglove.start)
                 print(f"Archimede Foxglove: {foxglove.url()}", flush=True)  # tests read the port here
+            # Everything start-up made is built now: freeze it out of the collector's reach
+            # (app.collector says why: a full collection stalled the control loop ~200 ms).
+            collector.start()
             yield
         finally:
+            collector.stop()
             if foxglove is not None:
                 await asyncio.to_thread(foxglove.stop)
             await hub.stop()
@@ -253,6 +261,8 @@ def create_app(
     any_origin = {("POST", estop.router.prefix)}  # stopping is always safe; its release is not exempt
     openapi.install(app, max_body=MAX_BODY, any_origin=any_origin)
     app.add_middleware(BodyLimit, limit=MAX_BODY)
+    # Right behind the guard: a refused expensive request costs no routing and no validation.
+    app.add_middleware(ExpensiveLimit)
     # Added last, so it runs first: a refused request reaches nothing, not even the body limit.
     app.add_middleware(
         HostOriginGuard,

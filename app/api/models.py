@@ -351,7 +351,18 @@ class TracesOut(_Out):
 class TimingOut(_Out):
     p50: float | None
     p99: float | None
+    p999: float | None = Field(None, description="99.9th percentile")
     max: float | None
+
+
+class CollectorOut(_Out):
+    """app.collector's settings; per generation 0, 1, 2: collections since start-up, longest [s]."""
+
+    frozen_objects: int
+    thresholds: list[int]
+    switch_interval_s: float
+    collections: list[int]
+    longest_pause_s: list[float]
 
 
 class DiagnosticsOut(_Out):
@@ -365,6 +376,7 @@ class DiagnosticsOut(_Out):
     compute_s: TimingOut = Field(description="Time spent in one tick [s]")
     teleop_clients: int
     viser_clients: int
+    collector: CollectorOut | None = Field(None, description="The server's garbage collector (null before start-up ends)")
 
 
 class AcceptedOut(_Out):

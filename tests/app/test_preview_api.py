@@ -6,10 +6,8 @@ from __future__ import annotations
 import math
 
 import pytest
-from fastapi import HTTPException
 
 from app.api.models import PreviewOut, RoverStateOut
-from app.api.routes import preview as route
 
 #: The server's preview_horizon_s (not the 3 s default, so the test sees the setting used).
 HORIZON = 2.5
@@ -96,11 +94,3 @@ def test_the_schema_documents_the_preview(server):
     assert operation["responses"]["200"]["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/PreviewOut"}
     assert {p["name"] for p in operation["parameters"]} == {"vx", "vy", "wz", "mode", "horizon"}
     assert set(schema["components"]["schemas"]["PreviewOut"]["required"]) >= {"resteer_s", "poses"}
-
-
-def test_a_preview_while_another_is_computed_is_refused_at_once():
-    """Previews hold the GIL the control loop needs, and any page can send GETs: one at a time."""
-    with route._ONE_AT_A_TIME:
-        with pytest.raises(HTTPException) as refused:
-            route.get_preview(control=None, settings=None)
-    assert refused.value.status_code == 503 and "another preview" in refused.value.detail

@@ -22,6 +22,7 @@ from fastapi.responses import FileResponse
 
 from app.analysis_worker import AnalysisFailed, Report, WorkerLost
 from app.api.deps import RuntimeDep
+from app.api.busy import BUSY
 from app.api.models import ErrorOut
 from app.api.routes.recordings import NAME_ERRORS, PREFIX, RecordingName, recording_path
 
@@ -32,7 +33,9 @@ ANALYSIS_ERRORS = {
     **NAME_ERRORS,
     409: {"model": ErrorOut, "description": "The recording is still being written"},
     422: {"model": ErrorOut, "description": "The recording cannot be read or analysed"},
-    503: {"model": ErrorOut, "description": "The analysis worker process died; the next request starts a new one"},
+    429: BUSY[429],
+    503: {"model": ErrorOut, "description": "The analysis worker process died (the next request starts a new one), "
+          "or the server computes as many analyses as it allows (see Retry-After)"},
 }
 
 ReportFile = Annotated[

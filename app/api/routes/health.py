@@ -67,8 +67,10 @@ async def diagnostics(
         float | None, Query(gt=0.0, le=60.0, allow_inf_nan=False, description="Cover only the last window_s [s]")
     ] = None,
 ) -> DiagnosticsOut:
+    collector = getattr(request.app.state, "collector", None)
     return DiagnosticsOut(
         **control.diagnostics(window_s),
         teleop_clients=len(request.app.state.hub),
         viser_clients=runtime.viser_clients(),
+        collector=None if collector is None else collector.watch.report(),
     )

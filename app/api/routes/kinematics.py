@@ -10,6 +10,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query, status
 
 from app.api.deps import Control
+from app.api.busy import BUSY
 from app.api.models import DriveModeName, PointOut, RegionPolygonOut, RegionsOut, SolveIn, SolveOut, TwistOut
 from control.config import API_MAX_LINEAR_SPEED
 from kinematics import Region, Regions, RoverGeometry, regions, solve
@@ -40,7 +41,7 @@ def regions_out(shapes: Regions) -> RegionsOut:
     )
 
 
-@router.get("/regions", response_model=RegionsOut, summary="Admissible ICR set of a mode, ready to draw")
+@router.get("/regions", response_model=RegionsOut, responses=BUSY, summary="Admissible ICR set of a mode, ready to draw")
 def get_regions(
     control: Control,
     mode: Annotated[DriveModeName | None, Query(description="Drive mode name; default the current one")] = None,

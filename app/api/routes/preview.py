@@ -3,27 +3,23 @@ re-steer pause, without moving anything (app.preview)."""
 
 from __future__ import annotations
 
-import threading
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, status
 
 from app.api.deps import Control, SettingsDep
-from app.api.models import DISC_RULE, DriveModeName, ErrorOut, PreviewOut, TwistOut
+from app.api.busy import BUSY
+from app.api.models import DISC_RULE, DriveModeName, PreviewOut, TwistOut
 from app.preview import preview_from_state
 from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from kinematics.preview import MAX_HORIZON
 
 router = APIRouter(prefix="/api", tags=["kinematics"])
 
-#: One preview at a time: a preview ticks the phase controller in Python for up to a few tens of
-#: ms, holding the GIL the control loop needs, and a GET is open to any page's no-cors requests.
-_ONE_AT_A_TIME = threading.Lock()
-
 @router.get(
     "/preview",
     response_model=PreviewOut,
-    responses={503: {"model": ErrorOut, "description": "Another preview is being computed; ask again"}},
+    responses=BUSY,
     summary="Preview the motion a twist would make (no motion)",
     description=(
         "The motion the control loop would make of the twist from where the rover is now: the request "
@@ -44,9 +40,8 @@ def get_preview(
     horizon: Annotated[float | None, Query(gt=0.0, le=MAX_HORIZON, allow_inf_nan=False,
                                            description="How far ahead [s]; default preview_horizon_s")] = None,
 ) -> PreviewOut:
-    # A plain def: the preview ticks the phase controller for up to a few ms, off the event loop.
-    if not _ONE_AT_A_TIME.acquire(blocking=False):
-        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "another preview is being computed; ask again")
+    # A plain def: the preview ticks the phase controller for a few ms, off the event loop. One
+    # per client at a time (app.limits: 429 for a second one).
     state = control.snapshot()
     try:
         result = preview_from_state(
@@ -54,8 +49,6 @@ def get_preview(
         )
     except ValueError as error:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(error)) from None
-    finally:
-        _ONE_AT_A_TIME.release()
     twist = result.twist
     return PreviewOut(
         mode=mode if mode is not None else state.mode,

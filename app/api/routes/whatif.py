@@ -9,6 +9,7 @@ import math
 from fastapi import APIRouter, HTTPException, status
 
 from app.api.deps import Control, Driver, RuntimeDep, port_errors
+from app.api.busy import BUSY
 from app.api.models import ErrorOut
 from app.api.routes.kinematics import regions_out
 from app.api.whatif_models import GeometryAppliedOut, GeometryIn, WhatIfRegionsIn, WhatIfRegionsOut
@@ -27,6 +28,7 @@ def radii_out(radii: dict[str, float]) -> dict[str, float | None]:
 @router.post(
     "/regions",
     response_model=WhatIfRegionsOut,
+    responses=BUSY,
     summary="Admissible ICR set of an edited rover (what-if; no motion)",
     description="The answer of GET /api/regions for the rover with these steering ranges, half-wheelbase and "
     "half-track (the Archimede's wheels and servos otherwise), and every mode's minimum turning radius. "
