@@ -5,7 +5,7 @@
                     [--rover-url ws://...] [--rover-config FILE] [--shadow-sim] [--recordings DIR] ...
                     (the options are built from the app.settings fields marked with a Flag)
     archimede scenario ...      -> experiments.scenario_cli.main(argv)
-    archimede bench NAME ...    -> bench.NAME.main(argv) (kinematics, sim, latency, page; all runs them all;
+    archimede bench NAME ...    -> bench.NAME.main(argv) (kinematics, sim, latency, hostile, page; all runs them all;
                                    --json PATH merges results, machine and calibration into a file)
     archimede campaign ...      -> experiments.campaign.main(argv) (SPEC [--workers N] [--ray ADDRESS] ...)
     archimede report ...        -> experiments.report_cli.main(argv) (recording PATH | gap PATH ...)
@@ -31,7 +31,7 @@ from pydantic.fields import FieldInfo
 from app.settings import ENV_PREFIX, GROUPS, Flag, Settings, flag_of
 from app.settings import fields as settings_fields
 
-BENCHES = ("kinematics", "sim", "latency", "page", "all")
+BENCHES = ("kinematics", "sim", "latency", "hostile", "page", "all")
 #: Commands that hand the rest of the line to another package's main(argv).
 DELEGATED = {"scenario": "experiments.scenario_cli", "campaign": "experiments.campaign", "report": "experiments.report_cli",
              "soil": "experiments.soil_cli", "calibrate": "experiments.calibration_cli"}

@@ -6,7 +6,8 @@ docs/bench.json) the results, the machine and the calibrations go into that file
 The defaults keep the whole run to a few minutes on 2 cores: kinematics as `bench kinematics`,
 sim as `bench sim` (10 simulated seconds per run, best of 3, and `scenario all`), latency as
 `bench latency` (the driver at 50 Hz alone, then with 30 teleop and 5 viser viewers, 20 s each)
-and the analysis case on a 60 s recording, page with 5 cold loads and their warm reloads. A
+and the analysis case on a 60 s recording, hostile as `bench hostile` (30 s with and without
+the flood), page with 5 cold loads and their warm reloads. A
 bench that fails is recorded with its error (the file then says the last run of it failed) and
 the exit status is 1. A bench this machine cannot run (page without chromium) is skipped with
 the reason, and the file keeps its last figures.
@@ -22,11 +23,11 @@ from pathlib import Path
 
 from bench import machine
 
-NAMES = ("kinematics", "sim", "latency", "page")
+NAMES = ("kinematics", "sim", "latency", "hostile", "page")
 
 
 def _plan(args) -> dict:
-    from bench import kinematics, latency, page, sim
+    from bench import hostile, kinematics, latency, page, sim
 
     return {
         "kinematics": (lambda: kinematics.measure(), kinematics.figures,
@@ -38,6 +39,9 @@ def _plan(args) -> dict:
                     {"teleop_viewers": latency.TELEOP_VIEWERS, "viser_viewers": latency.VISER_VIEWERS,
                      "drive_hz": latency.DRIVE_HZ, "seconds_per_case": args.latency_seconds,
                      "analysis_recording_s": args.analysis_s}),
+        "hostile": (lambda: hostile.measure(seconds=args.hostile_seconds), hostile.figures,
+                    {"viewers": hostile.VIEWERS, "flood_threads": hostile.FLOOD_THREADS, "seconds_per_case": args.hostile_seconds,
+                     "presses_per_case": hostile.PRESSES, "drive_hz": hostile.DRIVE_HZ, "load_nice": hostile.LOAD_NICE}),
         "page": (lambda: page.measure(args.page_repeat), page.figures, {"repeat": args.page_repeat}),
     }
 
@@ -50,6 +54,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-scenarios", action="store_true", help="skip the `scenario all` wall time")
     parser.add_argument("--latency-seconds", type=float, default=20.0, help="measurement window per latency case [s]")
     parser.add_argument("--analysis-s", type=float, default=60.0, help="recording length of the analysis case; 0 skips it")
+    parser.add_argument("--hostile-seconds", type=float, default=30.0, help="measurement window per hostile case [s]")
     parser.add_argument("--page-repeat", type=int, default=5, help="cold page loads (each then reloaded warm)")
     machine.add_json_option(parser)
     args = parser.parse_args(argv)
@@ -57,8 +62,10 @@ def main(argv=None) -> int:
     unknown = sorted(set(names) - set(NAMES))
     if unknown:
         parser.error(f"unknown bench(es) {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
-    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 60 and args.page_repeat >= 1):
-        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds in (0, 60], --page-repeat >= 1")
+    if not (args.sim_seconds >= 1 and args.sim_repeat >= 1 and 0 < args.latency_seconds <= 60 and args.page_repeat >= 1
+            and 0 < args.hostile_seconds <= 60):
+        parser.error("--sim-seconds >= 1, --sim-repeat >= 1, --latency-seconds and --hostile-seconds in (0, 60], "
+                     "--page-repeat >= 1")
     if not (args.analysis_s == 0 or 3.0 <= args.analysis_s <= 600):
         parser.error("--analysis-s must be 0 (skip) or in [3, 600] s")
 

@@ -254,7 +254,7 @@ def run(name: str, measure: Callable[[], dict], figures: Callable[[dict], list[d
 
 
 #: The order benches appear in the file (and the README's calibration table): `bench all`'s.
-ORDER = ("kinematics", "sim", "latency", "page")
+ORDER = ("kinematics", "sim", "latency", "hostile", "page")
 
 
 class Unavailable(RuntimeError):

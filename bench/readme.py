@@ -6,7 +6,7 @@ Only what lies between a pair of marker comments is replaced,
     ... generated, do not edit ...
     <!-- bench:end NAME -->
 
-with NAME one of BLOCKS (machine, kinematics, sim, latency, page); the prose around them is left as it
+with NAME one of BLOCKS (machine, kinematics, sim, latency, hostile, page); the prose around them is left as it
 is. The output depends on the JSON file alone, so a second run changes nothing. `--check` exits 1
 if the README is not what the JSON gives (and writes nothing).
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from bench import page
 
-BLOCKS = ("machine", "kinematics", "sim", "latency", "page")
+BLOCKS = ("machine", "kinematics", "sim", "latency", "hostile", "page")
 _MARKER = re.compile(r"<!-- bench:(begin|end) ([A-Za-z0-9_-]+) -->")
 _CALIBRATION_LABELS = {
     "python_loop": ("pure-Python integer loop", "iterations/s"),
@@ -208,6 +208,37 @@ def _latency_table(entry: dict) -> list[str]:
     return lines
 
 
+def _hostile_table(entry: dict) -> list[str]:
+    result = entry["result"]
+    targets = result["targets"]
+    lines = [
+        f"{result['viewers']} state viewers, a driver at {result['drive_hz']:g} Hz, {result['seconds_per_case']:g} s "
+        f"per case (longer until {result['presses_per_case']} e-stop presses are made); the flood: "
+        f"{result['flood_threads']} threads of GET /api/preview (horizon 30 s), GET and POST /api/regions from a "
+        f"foreign Origin; load processes at niceness {result.get('load_nice', 0)}. Targets under the flood: lateness "
+        f"p99.9 ≤ {targets['lateness_p999_ms']:g} ms and max ≤ {targets['lateness_max_ms']:g} ms, viewer gap ≤ "
+        f"{targets['viewer_gap_ms']:g} ms, e-stop p99 ≤ {targets['estop_p99_ms']:g} ms: "
+        f"{'all met' if result['meets_targets'] else 'not all met (' + ', '.join(k for k, v in result['meets'].items() if not v) + ' missed)'}.",
+        "",
+        "| case | loop lateness p50 / p99 / p99.9 / max | largest viewer gap, loop time (arrival) | "
+        "e-stop to zero wheel speeds p50 / p99 (max) | e-stop HTTP answer p99 | flood answered | server CPU | "
+        "bare 100 Hz sleep loop p99 |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for case in result["cases"]:
+        lateness, estop, flood = case["loop_lateness_ms"], case["estop_to_zero_ms"], case.get("flood")
+        answered = "–" if not flood else f"{_number(flood['requests_per_s'])} requests/s"
+        lines.append(
+            f"| {'flood' if case['flood_threads'] else 'no flood'} | {_number(lateness.get('p50'))} / "
+            f"{_number(lateness.get('p99'))} / {_number(lateness.get('p999'))} / {_number(lateness.get('max'))} ms | "
+            f"{_number(case['viewer_max_loop_time_gap_ms'])} ({_number(case['viewer_max_gap_ms'])}) ms | "
+            f"{_number(estop['p50'])} / {_number(estop['p99'])} ({_number(estop['max'])}) ms, {estop['n']} presses | "
+            f"{_number(case['estop_answer_ms']['p99'])} ms | {answered} | "
+            f"{_number(case['cpu_percent']['server'])} % of a core | {_number(case['timer_baseline_ms']['p99'])} ms |"
+        )
+    return lines
+
+
 def _page_table(entry: dict) -> list[str]:
     result = entry["result"]
     lines = [
@@ -261,6 +292,8 @@ def render_block(name: str, data: dict) -> str:
         lines += _sim_table(entry)
     elif name == "latency":
         lines += _latency_table(entry)
+    elif name == "hostile":
+        lines += _hostile_table(entry)
     elif name == "page":
         lines += _page_table(entry)
     else:
