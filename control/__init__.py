@@ -22,7 +22,7 @@ from backend.interface import ArmRefused
 
 from .diagnostics import DIAGNOSTIC_WINDOW
 from .estimator import ENCODER_JUMP_SLACK, RESET_SETTLE, TRACE_MIN_STEP
-from .inputs import MAX_DRIVE_DURATION, twist_from_icr
+from .inputs import MAX_DRIVE_DURATION, UnreachableMode, twist_from_icr
 from .loop import ControlLoop
 from .mailbox import REQUEST_DEADLINE  # a copy: the mailbox reads control.mailbox.REQUEST_DEADLINE
 from .safety import EStopLatched, UnknownEStop
@@ -38,5 +38,6 @@ __all__ = [
     "ControlLoop",
     "EStopLatched",
     "UnknownEStop",
+    "UnreachableMode",
     "twist_from_icr",
 ]

@@ -22,6 +22,11 @@ from .schedule import Watchdog
 MAX_DRIVE_DURATION = 10.0
 
 
+class UnreachableMode(ValueError):
+    """A drive mode this rover's steering ranges cannot drive (kinematics.unreachable_mode_problem):
+    a valid mode in a conflict with the rover as it is, so the API answers 409, not 422."""
+
+
 def finite_twist(twist, name: str = "twist") -> np.ndarray:
     """`twist` as a new array [vx m/s, vy m/s, wz rad/s]; ValueError unless it is three finite
     numbers within |(vx, vy)| <= API_MAX_LINEAR_SPEED and |wz| <= API_MAX_YAW_RATE."""

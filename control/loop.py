@@ -39,7 +39,7 @@ from kinematics import ControlOutput, PhaseController, RoverGeometry, check_poli
 from .config import ControlConfig, TraceConfig
 from .diagnostics import Diagnostics
 from .estimator import Estimator
-from .inputs import OperatorInputs, check_duration, check_speed_limits, checked_pose, finite_twist, twist_from_icr
+from .inputs import OperatorInputs, UnreachableMode, check_duration, check_speed_limits, checked_pose, finite_twist, twist_from_icr
 from .lease import Lease
 from .mailbox import ARM, RELEASE, Mailbox, Request
 from .prediction import Predictor
@@ -222,10 +222,10 @@ class ControlLoop:
 
     # ---------------------------------------------------------------- ControlPort
     def set_mode(self, mode: str, source: str | None = None) -> None:
-        """Switch drive mode (re-steering when needed); ValueError: unknown, or out of the wheels' reach."""
+        """Switch drive mode (re-steering when needed); ValueError: unknown; UnreachableMode: out of the wheels' reach."""
         problem = unreachable_mode_problem(mode, self._geometry)
         if problem is not None:
-            raise ValueError(problem)
+            raise UnreachableMode(problem)
         if source is not None:
             self._lease.check(source, self._clock(), "change the drive mode")
         with self._lock:

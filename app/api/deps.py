@@ -11,7 +11,7 @@ from typing import Annotated
 
 from fastapi import Depends, Header, HTTPException, Query, Request, status
 
-from control import ControlLoop, EStopLatched, UnknownEStop
+from control import ControlLoop, EStopLatched, UnknownEStop, UnreachableMode
 from control.lease import LeaseError
 from app.runtime import Runtime
 from app.settings import Settings
@@ -106,10 +106,11 @@ Driver = Annotated[str, Depends(require_driver)]
 @contextlib.contextmanager
 def port_errors() -> Iterator[None]:
     """Turn control-loop refusals into HTTP errors: 409 lease, e-stop or the backend refusing
-    to arm (its reason as the detail), a release of an e-stop that has not happened; 422 bad values."""
+    to arm (its reason as the detail), a release of an e-stop that has not happened, a drive mode
+    the rover's steering cannot reach; 422 bad values."""
     try:
         yield
-    except (LeaseError, EStopLatched, ArmRefused, UnknownEStop) as error:
+    except (LeaseError, EStopLatched, ArmRefused, UnknownEStop, UnreachableMode) as error:
         raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from None
     except ValueError as error:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, str(error)) from None

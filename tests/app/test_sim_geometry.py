@@ -105,7 +105,7 @@ def test_a_mode_the_edited_rover_cannot_drive_is_refused(sim_srv):
         sim_srv.wait_state(_idle_in("symmetric_ackermann"))
         assert http.post("api/geometry", json=EDITED).status_code == 200
         answer = http.put("api/mode", json={"mode": "in_place", "policy": "paper"})
-        assert answer.status_code == 422
+        assert answer.status_code == 409  # a valid mode, in conflict with the edited rover
         assert "in_place cannot be driven by this rover" in answer.json()["detail"] and "FL, FR, RL, RR" in answer.json()["detail"]
         assert http.get("api/mode").json()["mode"] == "symmetric_ackermann"
         assert http.post("api/geometry", json=ARCHIMEDE).status_code == 200
