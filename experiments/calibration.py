@@ -49,9 +49,11 @@ from experiments.gap import reality_gap
 from experiments.runs import RunSeries, compute_metrics
 from recording import RecordingData, RecordingError, read_recording
 from sim.soil_file import NUMBERS, soil_from_mapping, soil_values
-from sim.soils import Soil
+from sim.soils import Soil, soil_value_problem
 
-#: The parameters a fit may name -> default bounds (low, high) in the soil file's units.
+#: The parameters a fit may name -> default bounds (low, high) in the soil file's units: the
+#: search range of a fit, within the span the simulator can run (sim.soils.SOIL_PARAMETERS, the
+#: one home of those; fit() refuses a range beyond it, and test_calibration checks these).
 FITTABLE: dict[str, tuple[float, float]] = {
     "cohesion": (0.0, 20000.0),
     "friction_angle": (math.radians(15.0), math.radians(60.0)),
@@ -350,6 +352,10 @@ def calibrate(
     upper = np.array([limits[n][1] for n in names], dtype=float)
     if not np.all(lower < upper):
         raise CalibrationError(f"bounds must have low < high, got {dict(zip(names, zip(lower, upper)))}")
+    for n, low, high in zip(names, lower, upper):
+        problem = soil_value_problem(n, float(low)) or soil_value_problem(n, float(high))
+        if problem is not None:  # every candidate soil must be one the simulator can run
+            raise CalibrationError(f"bounds of {n}: {problem}")
     x0 = np.array([float(getattr(start, n)) for n in names])
     inside = np.clip(x0, lower, upper)
     # least_squares needs a strictly feasible start: a start on (or past) a bound moves in by 1 %.
@@ -383,7 +389,7 @@ def calibrate(
     parameters = []
     for j, n in enumerate(names):
         sigma = None if covariance is None else float(math.sqrt(max(covariance[j, j], 0.0)))
-        unit = NUMBERS[n][0]
+        unit = NUMBERS[n].unit
         entry = {"name": n, "unit": unit, "start": float(x0[j]), "fitted": float(x[j]), "uncertainty": sigma,
                  "lower": float(lower[j]), "upper": float(upper[j]),
                  "at_bound": bool(np.isclose(x[j], lower[j]) or np.isclose(x[j], upper[j]))}

@@ -3,20 +3,20 @@
     name = "my_sandbox"                  # letters, digits, '.', '_', '-'
     label = "our sandbox, wet"           # free text (default: the name)
     deformable = true                    # false: rigid ground, no slip model
-    contact_friction = 0.78              # Coulomb friction of the wheel contact [-], (0, 2]
+    contact_friction = 0.78              # Coulomb friction of the wheel contact [-], 0.01 .. 2
     cohesion = 0.0                       # c [Pa], 0 .. 1e6
-    friction_angle = 0.6632251157578453  # phi [rad] (or friction_angle_deg [deg]), (0, 90) deg
-    shear_modulus = 0.01                 # Janosi-Hanamoto K [m], (0, 1]
-    sinkage = 0.006                      # static sinkage z [m], (0, 0.5]
+    friction_angle = 0.6632251157578453  # phi [rad] (or friction_angle_deg [deg]), 1 .. 85 deg
+    shear_modulus = 0.01                 # Janosi-Hanamoto K [m], 1e-4 .. 1
+    sinkage = 0.006                      # static sinkage z [m], 1e-4 .. 0.5
     rolling_resistance = 0.05            # compaction resistance per normal load f_rr [-], 0 .. 1
     strength_cv = 0.08                   # strength variation over the ground [-], 0 .. 0.5
-    variability_length = 0.15            # its correlation length [m], (0, 10]
-
+    variability_length = 0.15            # its correlation length [m], 1e-3 .. 10
     [sources]                            # optional: where each value comes from
     cohesion = "assumed"
 
 The keys are Soil's field names; the friction angle may be given in degrees instead
-(friction_angle_deg, not both). On rigid ground (deformable = false) the slip parameters may be
+(friction_angle_deg, not both). The bounds are sim.soils.SOIL_PARAMETERS', the span in which
+every term of the slip model stays finite and meaningful (that table says why each). On rigid ground (deformable = false) the slip parameters may be
 0. soil_toml(soil) writes such a file (`archimede soil show NAME`); load_soil_file(path) reads
 it back to an equal Soil. A bad file raises SoilFileError (a ValueError) naming the field and
 what is wrong: unknown, missing, wrong type, out of range, non-finite.
@@ -31,25 +31,14 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from sim.soils import Soil
+from sim.soils import SOIL_PARAMETERS, Soil, soil_value_problem
 
 #: A soil's name: it names files and appears in recordings.
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 
-#: Numeric field -> (unit, description, low, high, low is open, high is open); the bounds hold
-#: for a deformable soil. On rigid ground the slip parameters may also be 0.
-NUMBERS: dict[str, tuple[str, str, float, float, bool, bool]] = {
-    "contact_friction": ("-", "Coulomb friction coefficient of the wheel contact", 0.0, 2.0, True, False),
-    "cohesion": ("Pa", "soil cohesion c", 0.0, 1.0e6, False, False),
-    "friction_angle": ("rad", "internal friction angle phi", 0.0, math.pi / 2, True, True),
-    "shear_modulus": ("m", "Janosi-Hanamoto shear deformation modulus K", 0.0, 1.0, True, False),
-    "sinkage": ("m", "static wheel sinkage z (sets the contact length)", 0.0, 0.5, True, False),
-    "rolling_resistance": ("-", "compaction resistance per unit normal load f_rr", 0.0, 1.0, False, False),
-    "strength_cv": ("-", "coefficient of variation of the thrust limit over the ground", 0.0, 0.5, False, False),
-    "variability_length": ("m", "correlation length of that variation", 0.0, 10.0, True, False),
-}
-#: The slip parameters that rigid ground may leave at 0.
-_RIGID_ZERO = ("friction_angle", "shear_modulus", "sinkage", "variability_length")
+#: Numeric field -> its unit, description and bounds (sim.soils.SOIL_PARAMETERS, their one home:
+#: the interval the simulator can run). On rigid ground the slip parameters may also be 0.
+NUMBERS = SOIL_PARAMETERS
 FIELDS = ("name", "label", "deformable", *NUMBERS, "sources")
 _REQUIRED = ("name", "deformable", *NUMBERS)
 
@@ -71,16 +60,9 @@ def _number(source: str, key: str, value: Any) -> float:
 
 
 def _check_range(source: str, key: str, value: float, deformable: bool) -> None:
-    unit, _, low, high, low_open, high_open = NUMBERS[key]
-    if not deformable and key in _RIGID_ZERO and value == 0.0:
-        return
-    below = value <= low if low_open else value < low
-    above = value >= high if high_open else value > high
-    if below or above:
-        shown_unit = f" {unit}" if unit != "-" else ""
-        scale, shown = (180.0 / math.pi, " deg") if key == "friction_angle" else (1.0, shown_unit)
-        interval = f"{'(' if low_open else '['}{low * scale:g}, {high * scale:g}{')' if high_open else ']'}"
-        raise _fail(source, f"{key} must be in {interval}{shown}, got {value * scale:g}{shown}")
+    problem = soil_value_problem(key, value, deformable)
+    if problem is not None:
+        raise _fail(source, problem)
 
 
 def soil_from_mapping(data: dict[str, Any], source: str = "<soil>") -> Soil:
@@ -174,9 +156,9 @@ def soil_toml(soil: Soil, header: str | None = None) -> str:
     lines.append(f"name = {_toml_string(soil.name)}")
     lines.append(f"label = {_toml_string(soil.label)}")
     lines.append(f"deformable = {'true' if soil.deformable else 'false'}")
-    for key, (unit, description, *_rest) in NUMBERS.items():
+    for key, parameter in NUMBERS.items():
         value = float(getattr(soil, key))
-        note = f"{description} [{unit}]"
+        note = f"{parameter.description} [{parameter.unit}]"
         if key == "friction_angle":
             note += f" = {math.degrees(value):.6g} deg"
         lines.append(f"{key} = {value!r}  # {note}")

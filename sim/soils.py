@@ -76,6 +76,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from kinematics.geometry import ARCHIMEDE_WHEEL_RADIUS
+
 #: Highest slip the model returns [-]; beyond it the wheel digs in, which this model does not
 #: cover, and the encoder scale 1 / (1 - s) would blow up.
 MAX_SLIP = 0.95
@@ -89,6 +91,95 @@ _TABLE_SIZE = 2001
 
 
 @dataclasses.dataclass(frozen=True)
+class SoilParameter:
+    """One numeric soil parameter: unit, what it is, and the interval the simulator can run
+    (low, high; each end open or closed). The one home of these bounds: Soil checks them, the
+    soil files (sim.soil_file) and the API's soil model (app.api, PUT /api/sim/soil) read them."""
+
+    unit: str
+    description: str
+    low: float
+    high: float
+    low_open: bool = False
+    high_open: bool = False
+    #: True: rigid ground (no slip model) may leave it at 0.
+    rigid_zero: bool = False
+
+    def contains(self, value: float) -> bool:
+        above_low = value > self.low if self.low_open else value >= self.low
+        below_high = value < self.high if self.high_open else value <= self.high
+        return math.isfinite(value) and above_low and below_high
+
+    def interval(self, scale: float = 1.0) -> str:
+        """The interval as text, e.g. "[0.0001, 1]" (scale: shown in other units, e.g. degrees)."""
+        low, high = self.low * scale, self.high * scale
+        return f"{'(' if self.low_open else '['}{low:g}, {high:g}{')' if self.high_open else ']'}"
+
+    def schema(self) -> dict[str, float]:
+        """The bounds as pydantic Field keywords (gt/ge, lt/le)."""
+        return {"gt" if self.low_open else "ge": self.low, "lt" if self.high_open else "le": self.high}
+
+
+#: Largest wheel radius of the rover's wheel sets [m] (an edited rover keeps its set's wheels),
+#: the radius the contact-length bounds below are worked out for.
+_MAX_WHEEL_RADIUS = max(ARCHIMEDE_WHEEL_RADIUS.values())
+#: Longest contact patch any soil can give [m]: the arc L = r acos(1 - z / r) at z >= r.
+_MAX_CONTACT_LENGTH = _MAX_WHEEL_RADIUS * math.pi / 2.0
+
+#: The numeric parameters of a Soil, in the soil file's order, with the bounds the slip model
+#: runs within (the rest of a Soil is its name, label, deformable flag and sources). Why each:
+#: - contact_friction [0.01, 2]: PyBullet's Coulomb mu; at 0 nothing drives, and no tread on any
+#:   ground has mu above 2 (ice is about 0.02).
+#: - cohesion [0, 1e6] Pa: c * A adds to the thrust limit; a weak rock's cohesion, far beyond any soil.
+#: - friction_angle [1, 85] deg: the thrust limit is N tan(phi). As phi -> 0 a cohesionless soil's
+#:   limit goes to 0 and the traction ratio to infinity (inf once tan(phi) N underflows); as
+#:   phi -> 90 deg tan(phi) diverges. Real soils lie within 20-55 deg.
+#: - shear_modulus [1e-4, 1] m: the slip table samples rho(s) at s steps of 1 / (_TABLE_SIZE - 1);
+#:   its first step must not jump past the curve, s L / K <= 1 at the longest patch, so K >=
+#:   _MAX_CONTACT_LENGTH / 2000 = 7.3e-5 m (as K -> 0, L / K overflows and rho(0) = 0 * inf is NaN).
+#:   Above 1 m, L / K < 0.15 and the wheel reaches full slip at a traction ratio under 0.07.
+#: - sinkage [1e-4, 0.5] m: the contact length L = r acos(1 - z / r); as z -> 0, L -> 0, the
+#:   table rho(s) is all zeros (not invertible) and the contact area c * A vanishes. At 0.1 mm,
+#:   L is 4 mm, L / K >= 4e-3 with the largest K; beyond r the patch stops growing (z is clipped).
+#: - rolling_resistance [0, 1]: compaction resistance per unit normal load.
+#: - strength_cv [0, 0.5]: the strength field 1 + cv g is clipped to [0.5, 1.5].
+#: - variability_length [1e-3, 10] m: the field's wavenumbers are 2 pi / l_v; as l_v -> 0 they
+#:   overflow and cos(inf) is NaN. Below 1 mm (a grain of the gravel) the field is noise from one
+#:   contact point to the next, a correlation length that means nothing.
+SOIL_PARAMETERS: MappingProxyType[str, SoilParameter] = MappingProxyType(
+    {
+        "contact_friction": SoilParameter("-", "Coulomb friction coefficient of the wheel contact", 0.01, 2.0),
+        "cohesion": SoilParameter("Pa", "soil cohesion c", 0.0, 1.0e6),
+        "friction_angle": SoilParameter(
+            "rad", "internal friction angle phi", math.radians(1.0), math.radians(85.0), rigid_zero=True
+        ),
+        "shear_modulus": SoilParameter("m", "Janosi-Hanamoto shear deformation modulus K", 1.0e-4, 1.0, rigid_zero=True),
+        "sinkage": SoilParameter("m", "static wheel sinkage z (sets the contact length)", 1.0e-4, 0.5, rigid_zero=True),
+        "rolling_resistance": SoilParameter("-", "compaction resistance per unit normal load f_rr", 0.0, 1.0),
+        "strength_cv": SoilParameter("-", "coefficient of variation of the thrust limit over the ground", 0.0, 0.5),
+        "variability_length": SoilParameter("m", "correlation length of that variation", 1.0e-3, 10.0, rigid_zero=True),
+    }
+)
+
+
+def soil_value_problem(name: str, value: float, deformable: bool = True) -> str | None:
+    """Why `value` cannot be soil parameter `name` (SOIL_PARAMETERS), naming it; None when it can.
+    Rigid ground may leave the slip parameters (rigid_zero) at 0."""
+    parameter = SOIL_PARAMETERS[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"{name} must be a number, got {type(value).__name__} {value!r}"
+    if not math.isfinite(value):
+        return f"{name} must be finite, got {value!r}"
+    if not deformable and parameter.rigid_zero and value == 0.0:
+        return None
+    if parameter.contains(value):
+        return None
+    unit = "" if parameter.unit == "-" else f" {parameter.unit}"
+    scale, unit = (180.0 / math.pi, " deg") if name == "friction_angle" else (1.0, unit)
+    return f"{name} must be in {parameter.interval(scale)}{unit}, got {value * scale:g}{unit}"
+
+
+@dataclasses.dataclass(frozen=True)
 class Soil:
     """A ground material.
 
@@ -99,6 +190,8 @@ class Soil:
     compaction resistance per unit normal load [-]; strength_cv: coefficient of variation of the
     thrust limit over the ground [-]; variability_length: its correlation length [m].
     deformable False means rigid ground: no slip model at all.
+    Every number must lie within its SOIL_PARAMETERS bounds (ValueError naming the field);
+    rigid ground may leave the slip parameters at 0.
     """
 
     name: str
@@ -115,20 +208,10 @@ class Soil:
     sources: MappingProxyType = dataclasses.field(default_factory=lambda: MappingProxyType({}))
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.contact_friction <= 2.0):
-            raise ValueError(f"contact_friction must be in (0, 2], got {self.contact_friction}")
-        if self.deformable:
-            if not (0.0 < self.friction_angle < math.pi / 2):
-                raise ValueError(f"friction_angle must be in (0, pi/2) rad, got {self.friction_angle}")
-            if not (0.0 <= self.strength_cv <= 0.5 and self.variability_length > 0):
-                raise ValueError(
-                    f"soil {self.name!r}: strength_cv must be in [0, 0.5] and variability_length > 0 [m]"
-                )
-            if self.shear_modulus <= 0 or self.sinkage <= 0 or self.cohesion < 0 or self.rolling_resistance < 0:
-                raise ValueError(
-                    f"soil {self.name!r}: shear_modulus and sinkage must be > 0 [m], cohesion and "
-                    "rolling_resistance >= 0"
-                )
+        for name in SOIL_PARAMETERS:
+            problem = soil_value_problem(name, getattr(self, name), self.deformable)
+            if problem is not None:
+                raise ValueError(f"soil {self.name!r}: {problem}")
 
 
 @dataclasses.dataclass(frozen=True)

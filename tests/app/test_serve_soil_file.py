@@ -22,7 +22,7 @@ def _serve(*args: str) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize(
     ("edit", "named"),
     [
-        (("sinkage = 0.006", "sinkage = -1.0"), "sinkage must be in (0, 0.5] m"),
+        (("sinkage = 0.006", "sinkage = -1.0"), "sinkage must be in [0.0001, 0.5] m"),
         (("cohesion = 0.0", "cohesion = nan"), "cohesion must be finite"),
         (("deformable = true", "deformable = true\nporosity = 0.3"), "unknown field(s) porosity"),
         (("shear_modulus = 0.01", "shear_modulus = \"soft\""), "shear_modulus must be a number"),

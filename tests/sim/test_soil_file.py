@@ -67,10 +67,16 @@ def test_the_friction_angle_may_be_given_in_degrees():
         (_with("shear_modulus", '"stiff"'), "shear_modulus must be a number, got str"),
         (_with("deformable", '"yes"'), "deformable must be true or false"),
         (_with("cohesion", "true"), "cohesion must be a number, got bool"),
-        (_with("sinkage", "-0.001"), "sinkage must be in (0, 0.5] m, got -0.001 m"),
-        (_with("friction_angle_deg", "95"), "friction_angle must be in (0, 90) deg, got 95 deg"),
+        (_with("sinkage", "-0.001"), "sinkage must be in [0.0001, 0.5] m, got -0.001 m"),
+        (_with("friction_angle_deg", "95"), "friction_angle must be in [1, 85] deg, got 95 deg"),
+        (_with("friction_angle_deg", "90"), "friction_angle must be in [1, 85] deg, got 90 deg"),
         (_with("strength_cv", "0.7"), "strength_cv must be in [0, 0.5], got 0.7"),
-        (_with("contact_friction", "0"), "contact_friction must be in (0, 2]"),
+        (_with("contact_friction", "0"), "contact_friction must be in [0.01, 2]"),
+        # Values at which a term of the slip model goes non-finite (issue 20): refused by name.
+        (_with("variability_length", "1e-310"), "variability_length must be in [0.001, 10] m, got 1e-310 m"),
+        (_with("shear_modulus", "1e-310"), "shear_modulus must be in [0.0001, 1] m"),
+        (_with("sinkage", "1e-300"), "sinkage must be in [0.0001, 0.5] m"),
+        (_with("friction_angle_deg", "1e-300"), "friction_angle must be in [1, 85] deg"),
         (_with("rolling_resistance", "nan"), "rolling_resistance must be finite, got nan"),
         (_with("cohesion", "inf"), "cohesion must be finite, got inf"),
         (_with("friction_angle_deg", "inf"), "friction_angle_deg must be finite"),
@@ -98,7 +104,7 @@ def test_soil_check_reports_the_bad_field_with_exit_code_2(tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text(_with("shear_modulus", "0"))
     assert archimede(["soil", "check", str(path)]) == 2
-    assert "shear_modulus must be in (0, 1] m, got 0 m" in capsys.readouterr().err
+    assert "shear_modulus must be in [0.0001, 1] m, got 0 m" in capsys.readouterr().err
 
 
 def test_rigid_ground_may_leave_the_slip_parameters_at_zero():
@@ -113,7 +119,7 @@ _positive = dict(allow_nan=False, allow_infinity=False)
 @given(
     contact_friction=st.floats(0.01, 2.0, **_positive),
     cohesion=st.floats(0.0, 1e6, **_positive),
-    friction_angle=st.floats(0.01, 1.56, **_positive),
+    friction_angle=st.floats(0.0175, 1.48, **_positive),
     shear_modulus=st.floats(1e-4, 1.0, **_positive),
     sinkage=st.floats(1e-4, 0.09, **_positive),
     rolling_resistance=st.floats(0.0, 1.0, **_positive),

@@ -20,7 +20,6 @@ and report files and starting the worker process never block the event loop.
 from __future__ import annotations
 
 import base64
-import math
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Path, status
@@ -31,7 +30,7 @@ from app.api.models import RECORDING_NAME_PATTERN, ErrorOut, _In, _Out
 from app.calibration_jobs import CalibrationBusy, CalibrationRefused, Job
 from experiments.calibration_report import PLOT_FILE, SOIL_FILE
 from sim.soil_file import NAME_PATTERN, SoilFileError, soil_from_mapping
-from sim.soils import GROUNDS, SETUPS, SOILS
+from sim.soils import GROUNDS, SETUPS, SOIL_PARAMETERS, SOILS
 
 router = APIRouter(prefix="/api/calibrations", tags=["calibration"])
 soil_router = APIRouter(prefix="/api/sim", tags=["calibration"])
@@ -74,22 +73,29 @@ class SoilSourcesIn(_In):
     variability_length: str | None = Field(None, max_length=500)
 
 
+def _soil_number(name: str, description: str) -> Any:
+    """A soil parameter's field, bounded by sim.soils.SOIL_PARAMETERS (the one home of the bounds
+    Soil itself checks): a value out of them is a 422 naming the field."""
+    parameter = SOIL_PARAMETERS[name]
+    return Field(**parameter.schema(), description=f"{description} [{parameter.unit}]")
+
+
 class SoilIn(_In):
     """A deformable soil, the fields of a soil file (sim.soil_file) in SI units: what a
-    calibration's report gives as `fitted`. The bounds are the soil file's, a little tighter
-    where a value at the edge would make no contact patch (sinkage, shear modulus)."""
+    calibration's report gives as `fitted`. The bounds are the soil model's (sim.soils.
+    SOIL_PARAMETERS): the span in which the simulator's slip model stays finite."""
 
     name: str = Field(max_length=64, json_schema_extra={"pattern": NAME_PATTERN.pattern}, description="The soil's name")
     label: str = Field(max_length=200, description="Free text")
     deformable: Literal[True] = Field(description="The slip model applies (rigid ground is chosen with --soil hard)")
-    contact_friction: float = Field(gt=0.0, le=2.0, description="Coulomb friction of the wheel contact [-]")
-    cohesion: float = Field(ge=0.0, le=1.0e6, description="c [Pa]")
-    friction_angle: float = Field(gt=0.0, lt=math.pi / 2, description="phi [rad]")
-    shear_modulus: float = Field(ge=1.0e-4, le=1.0, description="Janosi-Hanamoto K [m]")
-    sinkage: float = Field(ge=1.0e-4, le=0.5, description="static sinkage z [m]")
-    rolling_resistance: float = Field(ge=0.0, le=1.0, description="f_rr [-]")
-    strength_cv: float = Field(ge=0.0, le=0.5, description="strength variation over the ground [-]")
-    variability_length: float = Field(gt=0.0, le=10.0, description="its correlation length [m]")
+    contact_friction: float = _soil_number("contact_friction", "Coulomb friction of the wheel contact")
+    cohesion: float = _soil_number("cohesion", "c")
+    friction_angle: float = _soil_number("friction_angle", "phi")
+    shear_modulus: float = _soil_number("shear_modulus", "Janosi-Hanamoto K")
+    sinkage: float = _soil_number("sinkage", "static sinkage z")
+    rolling_resistance: float = _soil_number("rolling_resistance", "f_rr")
+    strength_cv: float = _soil_number("strength_cv", "strength variation over the ground")
+    variability_length: float = _soil_number("variability_length", "its correlation length")
     sources: SoilSourcesIn = Field(default_factory=SoilSourcesIn)
 
 
