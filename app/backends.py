@@ -124,6 +124,12 @@ class ShadowedBackend(Backend):
         shadow = ShadowReport(healthy=shadow_status.healthy, message=shadow_status.message, pose=pose, soil=shadow_status.soil)
         return dataclasses.replace(status, name=self.name, shadow=shadow)
 
+    def check_reset_pose(self, pose: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+        """The rover's check and the shadow's: the reset goes to both, and a shadow placed beyond
+        its terrain would be lost until the next reset."""
+        self._shadow.check_reset_pose(pose)
+        return self._primary.check_reset_pose(pose)
+
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         self._primary.reset(pose)
         self._shadow.reset(pose)

@@ -137,6 +137,9 @@ class DelayedBackend(Backend):
             diagnostics={**status.diagnostics, "link_delay_s": self.delay, **in_flight},
         )
 
+    def check_reset_pose(self, pose: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+        return self._inner.check_reset_pose(pose)
+
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         with self._lock:
             self._outbound = collections.deque(item for item in self._outbound if item[1] in (_ESTOP, _RELEASE))

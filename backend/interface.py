@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from kinematics.pose import checked_pose
+
 WHEEL_NAMES: tuple[str, str, str, str] = ("fl", "fr", "rl", "rr")
 
 
@@ -268,6 +270,13 @@ class Backend(abc.ABC):
         """Health and link state only, cheap enough for every control tick. Default: status()
         (a BackendStatus is a BackendHealth); backends whose status builds diagnostics override it."""
         return self.status()
+
+    def check_reset_pose(self, pose: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+        """The pose a reset() to `pose` takes, as floats (None: the start), or ValueError naming
+        what is wrong, so a caller can refuse a bad pose before it queues the reset. Default:
+        three finite numbers (kinematics.pose.checked_pose); a backend with a terrain bounds
+        x and y by its extent."""
+        return checked_pose(pose)
 
     @abc.abstractmethod
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:

@@ -89,17 +89,6 @@ def check_duration(duration: float) -> None:
         raise ValueError(f"duration must be in (0, {MAX_DRIVE_DURATION}] s, got {duration!r}")
 
 
-def checked_pose(pose) -> tuple[float, float, float] | None:
-    """A reset pose as (x [m], y [m], yaw [rad]) floats, or None (the rover's start);
-    ValueError unless it is three finite numbers."""
-    if pose is None:
-        return None
-    pose = tuple(float(v) for v in pose)
-    if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-        raise ValueError(f"pose must be three finite numbers (x m, y m, yaw rad), got {pose!r}")
-    return pose
-
-
 @dataclasses.dataclass(frozen=True)
 class TickInputs:
     """What the operator asked for, taken at the start of a tick."""
@@ -157,7 +146,7 @@ class OperatorInputs:
         self.request_seq += 1
 
     def request_reset(self, pose: tuple[float, float, float] | None) -> None:
-        """Ask for a reset to `pose` (checked_pose) at the next tick; the drive request ends."""
+        """Ask for a reset to `pose` (checked by the backend, Backend.check_reset_pose) at the next tick; the drive request ends."""
         self._reset_requested = True
         self._reset_pose = pose
         self.watchdog.expire()

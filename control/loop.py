@@ -39,7 +39,7 @@ from kinematics import ControlOutput, PhaseController, RoverGeometry, check_poli
 from .config import ControlConfig, TraceConfig
 from .diagnostics import Diagnostics
 from .estimator import Estimator
-from .inputs import OperatorInputs, check_duration, check_speed_limits, checked_pose, finite_twist, twist_from_icr
+from .inputs import OperatorInputs, check_duration, check_speed_limits, finite_twist, twist_from_icr
 from .lease import Lease
 from .mailbox import ARM, RELEASE, Mailbox, Request
 from .prediction import Predictor
@@ -306,8 +306,8 @@ class ControlLoop:
 
     def reset(self, pose: tuple[float, float, float] | None = None, source: str | None = None) -> None:
         """Put the rover back at pose (x [m], y [m], yaw [rad]) or its start, stopped; clears the
-        odometry and the traces."""
-        pose = checked_pose(pose)
+        odometry and the traces. ValueError for a pose the backend refuses (check_reset_pose)."""
+        pose = self._backend.check_reset_pose(pose)
         if source is not None:
             self._lease.check(source, self._clock(), "reset the rover")
         with self._lock:

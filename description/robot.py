@@ -84,6 +84,14 @@ def pivot_height(wheel_radius: float) -> float:
     return wheel_radius + LEG_DROP
 
 
+def footprint_radius(geometry: RoverGeometry) -> float:
+    """How far the rover reaches from base_link in the ground plane [m]: its farthest wheel
+    contact centre plus the wheel radius (a wheel may steer to any heading). A terrain's
+    pose_extent(footprint) keeps a reset rover wholly on the ground with it."""
+    reach = max(math.hypot(float(x), float(y)) for x, y in geometry.wheel_positions)
+    return reach + float(geometry.wheel_radius)
+
+
 def _fmt(*values: float) -> str:
     # Fixed precision keeps the generated file byte-stable across platforms.
     return " ".join(f"{v:.7f}".rstrip("0").rstrip(".") if v != 0 else "0" for v in values)

@@ -20,6 +20,12 @@ from kinematics.rotations import Quaternion, quat_from_rpy
 
 #: Largest slope the inclined plane accepts [rad] (30 deg, the issue's range).
 MAX_SLOPE = math.radians(30.0)
+#: How far from the origin a reset may put the rover on the flat and inclined planes [m] (|x|,
+#: |y|). The planes are unbounded in the simulator, which calls a base beyond 1000 m diverged
+#: (sim.world.DIVERGENCE_POSITION): from 50 m a rover at its top speed (0.4 m/s) drives for
+#: over half an hour before it gets there, and at 30 deg the plane is 29 m up, well inside what
+#: the solver and the viewer's ground (app.scene draws its grid over this extent) handle.
+PLANE_EXTENT = 50.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +39,10 @@ class FlatTerrain:
 
     def normal(self, x: float, y: float) -> np.ndarray:
         return np.array([0.0, 0.0, 1.0])
+
+    def pose_extent(self, footprint: float = 0.0) -> float:
+        """How far from the origin [m] (|x|, |y|) a reset may place a rover: PLANE_EXTENT."""
+        return PLANE_EXTENT
 
     def describe(self) -> dict:
         return {"kind": self.kind}
@@ -78,6 +88,10 @@ class InclineTerrain:
         heading, then the slope pitched down about the turned y axis."""
         return quat_from_rpy(0.0, -self.slope, self.heading)
 
+    def pose_extent(self, footprint: float = 0.0) -> float:
+        """How far from the origin [m] (|x|, |y|) a reset may place a rover: PLANE_EXTENT."""
+        return PLANE_EXTENT
+
     def describe(self) -> dict:
         return {"kind": self.kind, "slope_deg": math.degrees(self.slope), "heading_deg": math.degrees(self.heading)}
 
@@ -117,6 +131,12 @@ class HeightfieldTerrain:
     def extent(self) -> float:
         """Side length of the field [m]."""
         return (self.size - 1) * self.spacing
+
+    def pose_extent(self, footprint: float = 0.0) -> float:
+        """How far from the origin [m] (|x|, |y|) a reset may place a rover whose wheels reach
+        `footprint` [m] from its base: the whole rover on the field (past its edge it falls, and
+        the simulator reports it lost). Never below 0: the origin, on the level pad, always fits."""
+        return max(self.extent / 2.0 - footprint, 0.0)
 
     def heights(self) -> np.ndarray:
         """(size, size) heights [m], index [ix, iy] at x = (ix - (size-1)/2) * spacing (same for y)."""

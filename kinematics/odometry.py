@@ -15,6 +15,7 @@ import dataclasses
 import numpy as np
 
 from .geometry import RoverGeometry, default_geometry
+from .pose import checked_pose
 
 #: Below this heading change per step [rad] the arc integration uses its series expansion.
 SMALL_ANGLE = 1e-6
@@ -109,10 +110,9 @@ class Odometry:
 
     def reset(self, pose=(0.0, 0.0, 0.0)) -> None:
         """Back to pose (x, y, yaw); the next update() latches the encoders again."""
-        pose_array = np.asarray(pose, dtype=float)
-        if pose_array.shape != (3,) or not np.all(np.isfinite(pose_array)):
-            raise ValueError(f"pose must be finite (x [m], y [m], yaw [rad]), got {pose!r}")
-        self._pose = pose_array.copy()
+        if pose is None:
+            raise ValueError("pose must be three finite numbers (x m, y m, yaw rad), got None")
+        self._pose = np.array(checked_pose(pose))
         self._last_angle = None
         self._last_steer = None
         self.distance = 0.0

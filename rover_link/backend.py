@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import math
 import threading
 import time
 from pathlib import Path
@@ -123,11 +122,11 @@ class RoverLinkBackend(Backend):
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         """Stop the wheels; re-base the rover's own odometry so it reads pose (x, y, yaw) now.
 
-        A real rover cannot be moved by software: its true pose (mocap) is unchanged.
+        A real rover cannot be moved by software: its true pose (mocap) is unchanged. So no
+        terrain bounds the pose here (Backend.check_reset_pose: three finite numbers); the API
+        bounds |x|, |y| by the planes' extent (description.terrain.PLANE_EXTENT) for every backend.
         """
-        target = (0.0, 0.0, 0.0) if pose is None else tuple(float(v) for v in pose)
-        if len(target) != 3 or not all(math.isfinite(v) for v in target):
-            raise ValueError(f"reset pose must be finite (x [m], y [m], yaw [rad]), got {pose!r}")
+        target = self.check_reset_pose(pose) or (0.0, 0.0, 0.0)
         with self._shared.lock:
             self._shared.odom_rebase_target = target  # type: ignore[assignment]
             self._shared.odom_rebase = None

@@ -84,6 +84,16 @@ def _set_thread_timer_slack(nanoseconds: int) -> bool:
     return prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(nanoseconds), 0, 0, 0) == 0
 
 
+def carried_over(last: Telemetry, stamp_offset: float, angle_offset: np.ndarray) -> tuple[float, np.ndarray]:
+    """The (stamp [s], wheel angles (4,) [rad]) a reset's new world starts counting from: where
+    the last telemetry left them, so time and encoder counts run on. A value that went
+    non-finite (a diverged world) is not carried: it keeps the previous, finite offset, so the
+    rebuilt world reports finite readings again (a NaN carried over would survive every reset)."""
+    stamp = last.stamp + DT if math.isfinite(last.stamp) else stamp_offset
+    angles = np.where(np.isfinite(last.wheel_angle), last.wheel_angle, angle_offset)
+    return stamp, angles
+
+
 class SimBackend(Backend):
     """The simulated Archimede.
 
@@ -281,16 +291,17 @@ class SimBackend(Backend):
         with self._lock:
             self._pending_soil = soil
 
+    def check_reset_pose(self, pose: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+        """Three finite numbers with |x|, |y| within the terrain's extent (SimConfig.pose_extent):
+        a rover placed beyond it would fall off a heightfield or run towards the divergence limit."""
+        return self.config.checked_pose(pose)
+
     def reset(self, pose: tuple[float, float, float] | None = None) -> None:
         """Queue a rebuild with the rover at pose (x [m], y [m], yaw [rad]) or the start pose, stopped.
 
-        Also clears a fault. Bad poses raise ValueError here, in the caller's thread.
+        Also clears a fault. Bad poses (check_reset_pose) raise ValueError here, in the caller's thread.
         """
-        if pose is not None:
-            values = np.asarray(pose, dtype=float).reshape(-1)
-            if values.shape != (3,) or not np.all(np.isfinite(values)):
-                raise ValueError(f"pose must be (x [m], y [m], yaw [rad]), finite, got {pose!r}")
-            pose = (float(values[0]), float(values[1]), float(values[2]))
+        pose = self.check_reset_pose(pose)
         with self._lock:
             # A reset also drops the held command: the rover comes back stopped.
             self._held = None
@@ -402,8 +413,9 @@ class SimBackend(Backend):
             # when it is carried back: consumers never see time or wheel angles jump backwards.
             last = self._telemetry
             if last is not None:
-                self._stamp_offset = last.stamp + DT
-                self._angle_offset = last.wheel_angle.copy()
+                self._stamp_offset, self._angle_offset = carried_over(
+                    last, self._stamp_offset, self._angle_offset
+                )
             try:
                 if soil is not None:
                     world.set_soil(soil)

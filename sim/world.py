@@ -23,9 +23,10 @@ import numpy as np
 import pybullet as p
 
 from backend.interface import WHEEL_NAMES, Pose3D, Telemetry
-from description.robot import WHEEL_WIDTH, pivot_height, urdf_path
+from description.robot import WHEEL_WIDTH, footprint_radius, pivot_height, urdf_path
 from description.terrain import FlatTerrain, HeightfieldTerrain, Terrain
 from kinematics.geometry import ARCHIMEDE_SERVO_TORQUE, RoverGeometry
+from kinematics.pose import checked_pose
 from kinematics.rotations import quat_from_matrix, to_xyzw
 from sim.sensors import Encoders, SensorConfig
 from sim.soils import MIN_NORMAL_FORCE, SlipModel, Soil, resolve_ground
@@ -110,7 +111,8 @@ class SimConfig:
         resolve_ground(self.soil, self.wheel_set)  # raises ValueError naming the choices
         if (self.geometry is None) != (self.urdf is None):
             raise ValueError("geometry and urdf go together: an edited rover needs the URDF generated for it")
-        _check_pose(self.start_pose)
+        if checked_pose(self.start_pose, self.pose_extent, "the terrain's extent (start_pose)") is None:
+            raise ValueError("start_pose must be (x [m], y [m], yaw [rad]), got None")
         if self.solver_iterations is not None and not (
             isinstance(self.solver_iterations, int) and 5 <= self.solver_iterations <= 200
         ):
@@ -128,6 +130,18 @@ class SimConfig:
         if self.solver_iterations is not None:
             return self.solver_iterations
         return HEIGHTFIELD_SOLVER_ITERATIONS if isinstance(self.terrain, HeightfieldTerrain) else SOLVER_ITERATIONS
+
+    @property
+    def pose_extent(self) -> float:
+        """How far from the origin a pose may put the rover [m] (|x|, |y|): the terrain's extent
+        for this rover's footprint (description.terrain, its one home)."""
+        geometry = self.geometry if self.geometry is not None else RoverGeometry.archimede(self.ground[1])
+        return self.terrain.pose_extent(footprint_radius(geometry))
+
+    def checked_pose(self, pose) -> tuple[float, float, float] | None:
+        """A reset pose (x [m], y [m], yaw [rad]) checked against pose_extent (None stays None);
+        ValueError naming the coordinate and the bound."""
+        return checked_pose(pose, self.pose_extent)
 
     @property
     def ground(self) -> tuple[Soil, str]:
@@ -161,13 +175,6 @@ class TruthState:
     rotation: np.ndarray
 
 
-def _check_pose(pose) -> tuple[float, float, float]:
-    values = tuple(float(v) for v in np.asarray(pose, dtype=float).reshape(-1))
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise ValueError(f"pose must be (x [m], y [m], yaw [rad]), finite, got {pose!r}")
-    return values
-
-
 class SimWorld:
     """The Archimede on a terrain, stepped synchronously.
 
@@ -185,7 +192,6 @@ class SimWorld:
         # The filter's gain per update of the slip model (one every SLIP_UPDATE_STEPS steps).
         update_period = SLIP_UPDATE_STEPS * DT
         self._alpha = update_period / (self.config.slip_time_constant + update_period)
-        self._torque_cap = [ARCHIMEDE_SERVO_TORQUE] * 4
         self._client = p.connect(p.DIRECT)
         if self._client < 0:
             raise RuntimeError("PyBullet could not open a DIRECT client")
@@ -228,7 +234,7 @@ class SimWorld:
 
         The rover stands for settle_time with its wheels held, then time and the encoders restart at 0.
         """
-        x, y, yaw = _check_pose(self.config.start_pose if pose is None else pose)
+        x, y, yaw = self.config.checked_pose(self.config.start_pose if pose is None else pose)
         cid = self._client
         p.resetSimulation(physicsClientId=cid)
         p.setPhysicsEngineParameter(
@@ -271,6 +277,9 @@ class SimWorld:
             # Bullet multiplies the two friction coefficients: the ground carries the soil's.
             p.changeDynamics(self.rover_id, link, lateralFriction=1.0, physicsClientId=cid)
 
+        # Every per-wheel state is built anew here, so a world that went non-finite once is
+        # finite again after a reset (nothing of the last run's wheels is carried over).
+        self._torque_cap = [ARCHIMEDE_SERVO_TORQUE] * 4
         self._steer_goal = np.zeros(4)
         self._speed_goal = np.zeros(4)
         self._slip = np.zeros(4)

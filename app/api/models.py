@@ -17,6 +17,7 @@ from app.settings import BackendName
 from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from backend.interface import WHEEL_NAMES, LinkState
 from backend.state import Phase
+from description.terrain import PLANE_EXTENT
 from kinematics import DRIVE_MODES, POLICIES, Region
 from recording import NAME_PATTERN as _RECORDING_FILE_NAME
 
@@ -89,11 +90,20 @@ class SpeedLimitsIn(_In):
     max_angular: float = Field(gt=0.0, le=API_MAX_YAW_RATE, description="Limit on |wz| [rad/s]")
 
 
+#: What bounds a reset pose (the models' descriptions say it; JSON Schema states the outer bound).
+EXTENT_RULE = (
+    f"within ±{PLANE_EXTENT:g} m (the planes' extent); on a heightfield within the field less the rover's reach, "
+    "422 naming the bound beyond it"
+)
+
+
 class ResetIn(_In):
     """Where to put the rover back (world frame); send no body for the start pose."""
 
-    x: float = Field(ge=-1000.0, le=1000.0, description="x [m]")
-    y: float = Field(ge=-1000.0, le=1000.0, description="y [m]")
+    # The planes' extent bounds every reset (description.terrain, its one home); a heightfield's
+    # is smaller and depends on the terrain served: the backend refuses beyond it (a 422 naming it).
+    x: float = Field(ge=-PLANE_EXTENT, le=PLANE_EXTENT, description=f"x [m]; {EXTENT_RULE}")
+    y: float = Field(ge=-PLANE_EXTENT, le=PLANE_EXTENT, description=f"y [m]; {EXTENT_RULE}")
     yaw: float = Field(ge=-3.1416, le=3.1416, description="yaw [rad], counter-clockwise +")
 
 

@@ -27,7 +27,7 @@ from app.gui.shadow import shadow_pose
 from app.port import ControlPort
 from backend.interface import WHEEL_NAMES, TerrainInfo
 from backend.state import RoverState
-from description.terrain import heightfield_from_info
+from description.terrain import PLANE_EXTENT, heightfield_from_info
 from kinematics import RoverGeometry, check_mode, solve
 from kinematics.rotations import body_up, quat_from_rpy
 
@@ -157,8 +157,9 @@ class RoverScene:
         server.initial_camera.look_at = (0.0, 0.0, 0.1)
         self.grid = scene.add_grid(
             "/ground/grid",
-            width=20.0,
-            height=20.0,
+            # The ground wherever a reset may put the rover (description.terrain.PLANE_EXTENT).
+            width=2.0 * PLANE_EXTENT,
+            height=2.0 * PLANE_EXTENT,
             cell_size=0.25,
             section_size=1.0,
             cell_color=(205, 205, 200),

@@ -92,7 +92,7 @@ def test_odometry_and_planner_reject_bad_input():
         odometry.update(np.zeros(4), [0, math.nan, 0, 0])
     with pytest.raises(ValueError, match="dt must be a non-negative time"):
         odometry.update_rates(np.zeros(4), np.zeros(4), -0.1)
-    with pytest.raises(ValueError, match="pose must be finite"):
+    with pytest.raises(ValueError, match="pose must be three finite numbers"):
         odometry.reset((0.0, 0.0))
     with pytest.raises(ValueError, match="steer_now must be 4 finite angles"):
         plan_transition([0, 0, 0], solve("in_place", [0, 0, 1]))

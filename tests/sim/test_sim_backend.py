@@ -298,6 +298,57 @@ def test_a_physics_fault_makes_it_unhealthy_until_reset(clock):
         b.close()
 
 
+class _PoisonedBackend(SimBackend):
+    """Its first world's per-wheel state turns NaN (as a soil that broke the slip model made it)
+    when the test sets `poison`; the poisoning runs in the sim thread, between two steps."""
+
+    poison = False
+
+    def _make_world(self) -> SimWorld:
+        world = super()._make_world()
+        if getattr(self, "_injected", False):
+            return world
+        self._injected = True
+        real_step = world.step
+
+        def step(steps: int = 1) -> None:
+            real_step(steps)
+            if self.poison:
+                world._encoder_angle[:] = math.nan
+                world._slip = np.full(4, math.nan)
+                world._normal_force[:] = [math.nan] * 4
+                world._drive_force = math.nan
+
+        world.step = step
+        return world
+
+
+def test_a_reset_brings_a_backend_that_went_non_finite_back_to_finite_readings(clock):
+    b = _PoisonedBackend(SimConfig(soil="tephra"), realtime=False, clock=clock)
+    try:
+        b.start()
+        b.poison = True
+        until(b, lambda t: not np.all(np.isfinite(t.wheel_angle)), "non-finite wheel angles")
+        b.poison = False
+        b.reset()
+        until(b, lambda t: b.status().diagnostics["resets"] == 1, "the reset")
+        back = b.latest()
+        assert np.all(np.isfinite(back.wheel_angle)) and b.status().healthy
+        b.send(drive(clock()))
+        moved = until(b, lambda t: t.truth_pose.x > 0.05, "motion after the reset")
+        assert np.all(np.isfinite(moved.wheel_angle)) and np.all(moved.wheel_angle > back.wheel_angle)
+    finally:
+        b.close()
+
+
+def test_a_reset_pose_beyond_the_terrain_is_refused_in_the_callers_thread(backend):
+    b = backend()
+    assert b.check_reset_pose((49.5, -50.0, 3.0)) == (49.5, -50.0, 3.0)
+    with pytest.raises(ValueError, match="x must be within ±50 m, the terrain's extent, got 1000 m"):
+        b.reset((1000.0, 0.0, 0.0))
+    assert b.status().diagnostics["resets"] == 0  # nothing was queued
+
+
 def test_close_joins_the_thread_and_is_idempotent():
     b = make_backend("incline", slope_deg=10.0, soil="B", realtime=False)
     b.start()

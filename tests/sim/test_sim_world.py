@@ -156,6 +156,44 @@ def test_reset_puts_the_rover_at_the_pose_on_the_incline(make_world):
     np.testing.assert_array_equal(world.sensors().wheel_angle, np.zeros(4))
 
 
+#: The SimWorld attributes that hold one value per wheel (or the slip model's filtered inputs):
+#: what a reset must build anew.
+PER_WHEEL_STATE = ("_slip", "_normal_force", "_encoder_angle", "_encoder_rate", "_last_wheel_q", "_speed_goal",
+                   "_steer_goal", "_torque", "_contact_xy")
+
+
+def test_a_reset_rebuilds_every_per_wheel_state_so_a_non_finite_world_comes_back(make_world):
+    world = make_world(soil="tephra")
+    for name in PER_WHEEL_STATE:
+        value = getattr(world, name)
+        setattr(world, name, np.full(np.shape(value), math.nan))
+    world._drive_force = math.nan
+    world._traction_ratio = math.nan
+    world._torque_cap = [math.nan] * 4
+    world.reset()
+    world.command(np.zeros(4), np.full(4, 3.0))
+    world.step(240)
+    reading, truth, joints = world.sensors(), world.truth(), world.joint_truth()
+    assert np.all(np.isfinite(reading.wheel_angle)) and np.all(np.isfinite(reading.wheel_rate))
+    assert np.all(np.isfinite(joints["slip"])) and np.all(np.isfinite(joints["normal_force"]))
+    assert truth.position[0] > 0.1  # it drives
+
+
+def test_a_reset_pose_beyond_the_terrains_extent_is_refused_naming_the_bound(make_world):
+    world = make_world()
+    with pytest.raises(ValueError, match=r"x must be within ±50 m, the terrain's extent, got 1000 m"):
+        world.reset((1000.0, 0.0, 0.0))
+    heightfield = make_world(terrain=HeightfieldTerrain(), settle_time=0.0)
+    extent = heightfield.config.pose_extent
+    assert 5.0 < extent < HeightfieldTerrain().extent / 2.0  # the whole rover on the field
+    with pytest.raises(ValueError, match=rf"y must be within ±{extent:g} m"):
+        heightfield.reset((0.0, -extent - 0.01, 0.0))
+    with pytest.raises(ValueError, match="x must be within"):
+        SimConfig(start_pose=(60.0, 0.0, 0.0))
+    world.reset((49.0, -49.0, 1.0))  # inside: placed there
+    assert world.truth().pose.x == pytest.approx(49.0, abs=0.01)
+
+
 def test_sensor_readings_are_quantised_to_xm430_ticks(make_world):
     world = make_world()
     world.command(np.full(4, 0.123456), np.full(4, 1.0))
