@@ -16,14 +16,8 @@ from fastapi import APIRouter, HTTPException, Path, status
 from fastapi.responses import FileResponse
 
 from app.api.deps import Driver, RuntimeDep
-from app.api.models import (
-    RECORDING_NAME_PATTERN,
-    ErrorOut,
-    RecordingInfoOut,
-    RecordingsOut,
-    RecordingStartIn,
-    RecorderStatusOut,
-)
+from app.api.models import RECORDING_NAME_PATTERN, ErrorOut
+from app.api.recording_models import RecordingInfoOut, RecorderStatusOut, RecordingsOut, RecordingStartIn
 from recording import RecordingError, RecordingInfo
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])

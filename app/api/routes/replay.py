@@ -14,7 +14,8 @@ from fastapi import APIRouter, HTTPException, status
 
 from app.api.deps import Driver, RuntimeDep
 from app.analysis_worker import WorkerLost
-from app.api.models import ErrorOut, ReplayOpenIn, ReplaySeekIn, ReplaySpeedIn, ReplayStatusOut
+from app.api.models import ErrorOut
+from app.api.recording_models import ReplayOpenIn, ReplaySeekIn, ReplaySpeedIn, ReplayStatusOut
 from app.api.routes.recordings import recording_path
 from app.replay import Replay
 from app.serialize import state_to_dict
