@@ -31,7 +31,8 @@ class ControlPort(Protocol):
 
     def estop(self, source: str) -> None: ...
 
-    def release_estop(self, source: str) -> None: ...
+    def release_estop(self, source: str, generation: int) -> None:
+        """generation: the estop_generation the operator was shown (required, see ControlLoop)."""
 
     def reset(self, pose: tuple[float, float, float] | None = None, source: str | None = None) -> None: ...
 

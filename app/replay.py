@@ -264,8 +264,8 @@ class ReplayPort:
     def estop(self, source: str) -> None:
         """Nothing moves during a replay, so an e-stop succeeds at once (it must never fail)."""
 
-    def release_estop(self, source: str) -> None:
-        """Nothing to release during a replay."""
+    def release_estop(self, source: str, generation: int) -> None:
+        """Nothing to release during a replay (the runtime's switch refuses it before this)."""
 
     def reset(self, pose=None, source: str | None = None) -> None:
         self._refuse("reset the rover")

@@ -92,10 +92,13 @@ class PortSwitch:
     def estop(self, source: str) -> None:
         self._live.estop(source)
 
-    def release_estop(self, source: str) -> None:
+    def release_estop(self, source: str, generation: int) -> None:
+        # Checked before the replay's refusal: a release that names no press is wrong everywhere.
+        if generation is None:
+            raise ValueError("generation is required: name the e-stop generation shown to the operator")
         if self.replaying:
             raise ReplayReadOnly("cannot release the e-stop during a replay; go back to live first")
-        self._live.release_estop(source)
+        self._live.release_estop(source, generation)
 
     def reset(self, pose: tuple[float, float, float] | None = None, source: str | None = None) -> None:
         self._target.reset(pose, source=source)

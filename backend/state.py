@@ -75,7 +75,7 @@ class RoverState:
     #: odometry pose of the newest telemetry advanced through the commands still in flight
     #: (control.prediction); the odometry pose itself on a link without delay. None: unknown.
     predicted_pose: tuple[float, float, float] | None = None
-    #: E-stops latched so far (ControlLoop.estop_generation): a release may name the one the
+    #: E-stops latched so far (ControlLoop.estop_generation): a release must name the one the
     #: operator saw, so that it cannot clear a later press. 0 in recordings that predate it.
     estop_generation: int = 0
     #: (x, y) points [m], odom frame, from the newest telemetry's pose to predicted_pose, for

@@ -284,22 +284,22 @@ class ControlLoop:
         after it (the tick sending now, if any, has finished; the next ones see the latch)."""
         self._gate.estop(source)
 
-    def release_estop(self, source: str, generation: int | None = None) -> None:
+    def release_estop(self, source: str, generation: int) -> None:
         """Unlatch the e-stop (the lease must be free or the caller's): the backend's latch
         first, then this loop's, applied by the loop thread. The rover stays still until the
         drive input has gone neutral, and a backend that needs arming needs arm() again.
 
-        A release clears only the e-stops pressed before it began: `generation` is the
-        estop_generation the caller saw (default: the one at this call). EStopLatched when an
-        e-stop came after that (the latch stays: release again), or when the loop did not apply
-        the release in time; UnknownEStop for a generation not reached yet, ValueError for a non-int."""
-        with self._lock:
-            current = self._gate.generation  # the release begins here
+        `generation`, required, is the estop_generation the operator saw: the release clears no
+        press after it (taking "the current one" would clear a press nobody saw). EStopLatched
+        when an e-stop came after it (the latch stays), or when the loop did not apply the
+        release in time; UnknownEStop for one not reached yet; ValueError for None or a non-int."""
         if generation is None:
-            generation = current
-        elif not (isinstance(generation, int) and not isinstance(generation, bool) and generation >= 0):
+            raise ValueError("generation is required: name the estop_generation the operator saw")
+        if not (isinstance(generation, int) and not isinstance(generation, bool) and generation >= 0):
             raise ValueError(f"generation must be an e-stop generation, an int >= 0, got {generation!r}")
-        elif generation > current:
+        with self._lock:
+            current = self._gate.generation
+        if generation > current:
             raise UnknownEStop(f"generation {generation} is an e-stop that has not happened (the latest is {current})")
         self._lease.check(source, self._clock(), "release the e-stop")
         self._mailbox.submit(Request(RELEASE, generation))

@@ -163,11 +163,12 @@ export function renderLimits() {
 export function wireDrive() {
   ui.estop.addEventListener("click", () => estop("button"));
   ui.estopRelease.addEventListener("click", () => {
-    // The release names the last e-stop this page has shown, so it cannot clear a press the
-    // operator has not seen yet (the server keeps the latch and says so).
-    const seen = app.latest ? app.latest.estop_generation : undefined;
-    const frame = Number.isInteger(seen) ? { type: "estop_release", generation: seen } : { type: "estop_release" };
-    if (send(frame)) log("E-stop release sent.");
+    // The release names the e-stop the button shows ("Release e-stop #3"), so it cannot clear
+    // a press the operator has not seen yet (the server keeps the latch and says so); the
+    // server refuses a release that names none.
+    const seen = app.shownGeneration;
+    if (!Number.isInteger(seen)) { log("No e-stop state shown yet: wait for the server's state, then release.", "warn"); return; }
+    if (send({ type: "estop_release", generation: seen })) log("E-stop #" + seen + " release sent.");
   });
   ui.arm.addEventListener("click", () => { if (send({ type: "arm" })) log("Arm sent."); });
   ui.take.addEventListener("click", () => {

@@ -10,6 +10,9 @@ export const app = {
   reconnectAt: 0,
   lastStateAt: 0,
   latest: null,
+  // The estop_generation the Release button shows (set when it is rendered, not when a state
+  // arrives): a release names it, so it never clears a press this page has not shown.
+  shownGeneration: null,
   me: null,                  // this page's lease name ("ws:N", from the server's hello)
   canDrive: true,            // false: connected without a valid token, watch only
   wantControl: false,        // "Take control" pressed: keep the lease alive until released

@@ -82,6 +82,8 @@ function renderPhase(s) {
   setText(ui.phaseText, phaseText); setTone(ui.phasePill, phaseTone);
   ui.estop.setAttribute("aria-pressed", String(!!s.estop));
   setText(ui.estop, s.estop ? "E-STOP LATCHED" : "EMERGENCY STOP");
+  app.shownGeneration = s.estop_generation;
+  setText(ui.estopRelease, "Release e-stop #" + s.estop_generation);
   const message = s.message || (s.estop ? "Emergency stop latched. Release it to drive again." : "");
   ui.banner.hidden = !message;
   setText(ui.banner, message);

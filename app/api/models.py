@@ -144,8 +144,8 @@ class EStopMsg(_In):
 
 class EStopReleaseMsg(_In):
     type: Literal["estop_release"]
-    generation: int | None = Field(
-        None, ge=0, description="The estop_generation the operator saw; a press after it keeps the latch (default: now)"
+    generation: int = Field(
+        ge=0, description="Required: the estop_generation the operator saw; a press after it keeps the latch"
     )
 
 

@@ -7,6 +7,11 @@ The panel is shared by every tab (server.gui): mode, limits and e-stop are globa
 but each request carries the tab's own lease source ("viser:<client id>"), so a tab cannot
 change the rover under another client's lease; a refusal is shown in that tab only.
 Readouts are re-rendered at READOUT_HZ and sent only when their text changed.
+
+The Release button names the e-stop it releases ("Release e-stop #3"): each button is bound to
+the generation it shows, and a new press replaces it with a button for the new generation, so a
+click on a button still on screen from before releases only what that button said (a later
+press stays latched) and never one its operator has not seen.
 """
 
 from __future__ import annotations
@@ -37,6 +42,11 @@ PLOT_MAX_POINTS = 2000
 #: The control loop wants limits above zero, so the sliders start at one step.
 LINEAR_LIMIT_RANGE = (0.01, 1.0, 0.01)
 YAW_LIMIT_RANGE = (0.05, 3.0, 0.05)
+
+
+def release_label(generation: int) -> str:
+    """The Release button's text: the e-stop generation it releases."""
+    return f"Release e-stop #{generation}"
 
 
 class RoverGui:
@@ -94,9 +104,9 @@ class RoverGui:
             self.estop_button = gui.add_button(
                 "EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP, hint="Stop the wheels now and latch"
             )
-            self.release_button = gui.add_button(
-                "Release e-stop", color="gray", hint="Unlatch the e-stop; the rover stays stopped until driven"
-            )
+            self._drive_folder = folder
+            self._release_generation = 0  # the loop starts at generation 0; update() follows it
+            self.release_button = self._release_button(0, order=None)
             self.mode_dropdown = gui.add_dropdown(
                 "Drive mode", tuple(self._label_to_mode), initial_value=next(iter(self._label_to_mode))
             )
@@ -150,10 +160,6 @@ class RoverGui:
         def _(event) -> None:
             call_port(event, "e-stop", port.estop, source_of(event))
 
-        @self.release_button.on_click
-        def _(event) -> None:
-            call_port(event, "release the e-stop", port.release_estop, source_of(event))
-
         @self.mode_dropdown.on_update
         def _(event) -> None:
             if event.client is None:  # set by update() to follow the loop; nothing to send
@@ -195,6 +201,33 @@ class RoverGui:
         @self.clear_button.on_click
         def _(event) -> None:
             call_port(event, "clear the traces", port.clear_traces)
+
+    def _release_button(self, generation: int, order: float | None) -> viser.GuiButtonHandle:
+        """A Release button bound to `generation`: its click releases that press and no later one."""
+        button = self._server.gui.add_button(
+            release_label(generation),
+            color="gray",
+            hint="Unlatch the e-stop shown here; a later press stays latched. The rover stays stopped until driven",
+            order=order,
+        )
+
+        @button.on_click
+        def _(event) -> None:
+            call_port(event, "release the e-stop", self._port.release_estop, source_of(event), generation)
+
+        return button
+
+    def _follow_release(self, state: RoverState) -> None:
+        # A new button, not a new label: a click is sent with the button's id only, so a click
+        # on the old label still on screen must reach the old generation.
+        generation = state.estop_generation
+        if generation == self._release_generation:
+            return
+        old = self.release_button
+        with self._drive_folder:
+            self.release_button = self._release_button(generation, order=old.order)
+        old.remove()
+        self._release_generation = generation
 
     def _resync_selection(self) -> None:
         """After a refused change, let the next update() put the dropdowns back to the loop's
@@ -238,10 +271,12 @@ class RoverGui:
                 changes = [(handle, text) for handle, text in texts if handle.content != text]
             plot_due = self._plot_dirty and now - self._last_plot >= 1.0 / PLOT_HZ
             selection = state.mode != self._last_mode or state.policy != self._last_policy
-            if not (changes or plot_due or selection):
+            pressed = state.estop_generation != self._release_generation
+            if not (changes or plot_due or selection or pressed):
                 return
             with self._server.atomic():
                 self._follow_selection(state)
+                self._follow_release(state)
                 for handle, text in changes:
                     handle.content = text
                 if changes and shadowed:

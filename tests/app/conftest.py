@@ -71,6 +71,11 @@ class ServerProcess:
     def state(self) -> dict:
         return httpx.get(self.url + "api/state", timeout=10.0).json()
 
+    def release(self, http: httpx.Client) -> httpx.Response:
+        """POST /api/estop/release with `http` (its headers: token, Origin), naming the e-stop
+        generation the server shows now, as an operator who has seen the latest state."""
+        return http.post("api/estop/release", params={"generation": self.state()["estop_generation"]})
+
     def wait_state(self, predicate, deadline: float = DEADLINE) -> dict:
         end = time.monotonic() + deadline
         while True:
@@ -144,6 +149,7 @@ class Teleop:
         self._frames: queue.Queue[dict | None] = queue.Queue()
         threading.Thread(target=self._read, daemon=True).start()
         self.errors: list[str] = []
+        self.last_state: dict | None = None
         self.hello = self.next_of("hello")
         self.id = self.hello["client_id"]
 
@@ -167,6 +173,8 @@ class Teleop:
             raise AssertionError("the server closed the socket")
         if frame["type"] == "error":
             self.errors.append(frame["message"])
+        elif frame["type"] == "state":
+            self.last_state = frame
         return frame
 
     def next_of(self, kind: str, deadline: float = DEADLINE) -> dict:
@@ -188,6 +196,13 @@ class Teleop:
                 return state
             if time.monotonic() > end:
                 raise AssertionError(f"state condition not met within {deadline} s; last state: {state}")
+
+    def release_estop(self) -> None:
+        """Send estop_release naming the e-stop generation of the last state this client read,
+        as the page does with the one it shows."""
+        if self.last_state is None:
+            self.wait_state(lambda s: True)
+        self.send({"type": "estop_release", "generation": self.last_state["estop_generation"]})
 
     def wait_error(self, deadline: float = DEADLINE) -> str:
         """The next error message (including ones already received and not yet consumed)."""
@@ -231,7 +246,7 @@ def restore(server: ServerProcess, token: str | None = None) -> None:
     headers = {"Authorization": f"Bearer {token}"} if token else {}
     with server.client(headers=headers) as http:
         server.wait_state(lambda s: s["lease_holder"] is None)
-        assert http.post("api/estop/release").status_code == 200
+        assert server.release(http).status_code == 200
         assert http.put("api/mode", json={"mode": "symmetric_ackermann", "policy": "paper"}).status_code == 200
         assert http.put("api/limits", json={"max_linear": 0.4, "max_angular": 1.0}).status_code == 200
     server.wait_state(

@@ -96,7 +96,7 @@ def test_estop_latches_the_links_own_estop_and_a_refused_arm_says_why(rover_srv,
     client.send({"type": "arm"})
     assert "e-stop is latched" in client.wait_error()
 
-    client.send({"type": "estop_release"})
+    client.release_estop()
     released = client.wait_state(lambda s: not s["estop"] and s["phase"] != "estop")
     assert not released["backend"]["armed"]  # releasing never arms
     wait_rover_estopped(emulator, False)

@@ -631,8 +631,8 @@ def test_bad_urdf_path_is_refused(server, port, tmp_path):
 class RefusingPort(FakePort):
     """Refuses e-stop release as the control loop does while another client holds the lease."""
 
-    def release_estop(self, source):
-        self.calls.append(("release_estop", source))
+    def release_estop(self, source, generation):
+        self.calls.append(("release_estop", source, generation))
         raise RuntimeError("cannot release the e-stop: client 'ws:3' holds control")
 
 
@@ -680,7 +680,7 @@ def test_panel_offers_all_modes_policies_limits_and_safety(gui_client):
     _, yaw = gui_client.gui_by_label("Max yaw rate [rad/s]")
     assert (linear["value"], yaw["value"]) == (pytest.approx(0.3), pytest.approx(0.8))
     assert linear["props"]["min"] > 0.0  # the control loop refuses a zero limit
-    for label in ("EMERGENCY STOP", "Release e-stop", "Reset rover", "Clear traces"):
+    for label in ("EMERGENCY STOP", "Release e-stop #0", "Reset rover", "Clear traces"):
         assert gui_client.gui_by_label(label) is not None, label
     assert any(c["type"] == "GuiUplotMessage" for c in gui_client.gui.values())
 
@@ -718,14 +718,86 @@ def test_estop_button_stops_with_the_tabs_lease_name(gui_client, port, server):
     assert source == f"viser:{client_id}"
 
 
+def _click(mirror: SceneMirror, label: str) -> str:
+    uuid, _ = mirror.gui_by_label(label)
+    mirror.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
+    return uuid
+
+
+def test_the_release_button_shows_and_releases_the_generation_of_the_state_it_displayed(gui_client, gui, port, server):
+    """The button says which press it releases, from the state the panel was given, and its
+    click names that one; a press shown later replaces the button, and a click on the old
+    one (a screen not yet redrawn) never names the newer press."""
+    source = f"viser:{next(iter(server.get_clients()))}"
+    gui.update(dataclasses.replace(make_state(), estop=True, estop_generation=3), now=0.0)
+    gui_client.poll(lambda m: m.gui_by_label("Release e-stop #3") is not None, "the button naming press #3")
+    assert gui_client.gui_by_label("Release e-stop #0") is None  # replaced, not a second button
+    _click(gui_client, "Release e-stop #3")
+    assert wait_for_call(port, "release_estop") == ("release_estop", source, 3)
+
+    port.calls.clear()
+    old_uuid, _ = gui_client.gui_by_label("Release e-stop #3")
+    gui.update(dataclasses.replace(make_state(), estop=True, estop_generation=4), now=0.1)
+    gui_client.send({"type": "GuiUpdateMessage", "uuid": old_uuid, "updates": {"value": True}})
+    gui_client.poll(lambda m: m.gui_by_label("Release e-stop #4") is not None, "the button naming press #4")
+    _click(gui_client, "Release e-stop #4")
+    deadline = time.monotonic() + DEADLINE_S
+    while ("release_estop", source, 4) not in port.calls:
+        if time.monotonic() > deadline:
+            pytest.fail(f"the new button never released press #4; calls: {port.calls}")
+        time.sleep(0.01)  # poll interval
+    releases = [call for call in port.calls if call[0] == "release_estop"]
+    assert releases in ([("release_estop", source, 4)], [("release_estop", source, 3), ("release_estop", source, 4)])
+
+
+def _snapshot_showing(loop: ControlLoop, generation: int) -> RoverState:
+    """The loop's first snapshot (built at its tick) with this e-stop generation."""
+    deadline = time.monotonic() + DEADLINE_S
+    while (state := loop.snapshot()).estop_generation != generation:
+        if time.monotonic() > deadline:
+            pytest.fail(f"the loop's state never showed e-stop generation {generation}")
+        time.sleep(0.01)  # poll interval
+    return state
+
+
+def test_the_panel_never_releases_a_press_it_has_not_shown(server, live_loop):
+    """On the real loop: the panel showed press #1; someone presses again before the panel
+    redraws: the Release click names #1, is refused in that tab, and the latch stays."""
+    gui = RoverGui(server, live_loop, RoverGeometry.archimede())
+    mirror = SceneMirror(server.get_port())
+    try:
+        mirror.poll(lambda m: m.gui_by_label("Release e-stop #0") is not None, "the release button")
+        mirror.register(server)
+        live_loop.estop("viser:someone")
+        gui.update(_snapshot_showing(live_loop, 1))
+        mirror.poll(lambda m: m.gui_by_label("Release e-stop #1") is not None, "the button naming press #1")
+        live_loop.estop("ws:2")  # not shown yet
+        _click(mirror, "Release e-stop #1")
+        mirror.poll(lambda m: bool(m.notifications), "the refusal")
+        assert mirror.notifications[-1]["title"] == "Cannot release the e-stop"
+        assert "pressed again by 'ws:2'" in mirror.notifications[-1]["body"]
+        assert live_loop.estop_latched and live_loop.estop_generation == 2
+        gui.update(_snapshot_showing(live_loop, 2))  # now shown: its button releases it
+        mirror.poll(lambda m: m.gui_by_label("Release e-stop #2") is not None, "the button naming press #2")
+        _click(mirror, "Release e-stop #2")
+        deadline = time.monotonic() + DEADLINE_S
+        while live_loop.estop_latched:
+            if time.monotonic() > deadline:
+                pytest.fail("the button showing press #2 never released it")
+            time.sleep(0.01)  # poll interval
+    finally:
+        mirror.close()
+        gui.close()
+
+
 def test_a_refusal_becomes_a_notification_in_that_tab(server):
     port = RefusingPort()
     gui = RoverGui(server, port, RoverGeometry.archimede())
     mirror = SceneMirror(server.get_port())
     try:
-        mirror.poll(lambda m: m.gui_by_label("Release e-stop") is not None, "the release button")
+        mirror.poll(lambda m: m.gui_by_label("Release e-stop #0") is not None, "the release button")
         mirror.register(server)
-        uuid, _ = mirror.gui_by_label("Release e-stop")
+        uuid, _ = mirror.gui_by_label("Release e-stop #0")
         mirror.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
         mirror.poll(lambda m: bool(m.notifications), "a notification")
         assert "ws:3" in mirror.notifications[-1]["body"]

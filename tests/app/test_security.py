@@ -84,7 +84,8 @@ def test_a_foreign_host_cannot_change_anything(srv):
     with srv.client() as http:
         assert http.post("api/estop").json()["estop"] is True
     with srv.client(headers={"Host": f"evil.example:{port_of(srv)}"}) as http:
-        for path in ("api/estop/release", "api/reset", "api/estop"):
+        assert srv.release(http).status_code == 403
+        for path in ("api/reset", "api/estop"):
             assert http.post(path).status_code == 403, path
         assert http.post("api/command", json={"vx": 0.2}).status_code == 403
     state = srv.state()
@@ -119,7 +120,8 @@ def test_a_foreign_origin_cannot_release_the_estop(srv, origin):
     with srv.client() as http:
         assert http.post("api/estop").json()["estop"] is True
         # A body-less text/plain POST: the browser sends it cross-site without a preflight.
-        response = http.post("api/estop/release", headers={"Origin": origin, **SIMPLE})
+        generation = srv.state()["estop_generation"]
+        response = http.post("api/estop/release", params={"generation": generation}, headers={"Origin": origin, **SIMPLE})
         assert response.status_code == 403
         assert "Origin" in response.json()["detail"] and origin in response.json()["detail"]
     assert srv.state()["estop"] is True
@@ -167,7 +169,7 @@ def test_a_foreign_origin_may_latch_the_estop(srv):
     (the Host must still be ours); releasing it does not."""
     with srv.client(headers={"Origin": EVIL, **SIMPLE}) as http:
         assert http.post("api/estop").json()["estop"] is True
-        assert http.post("api/estop/release").status_code == 403
+        assert srv.release(http).status_code == 403
     assert srv.state()["estop"] is True
     with srv.client(headers={"Origin": EVIL, "Host": f"evil.example:{port_of(srv)}"}) as http:
         assert http.post("api/estop").status_code == 403
@@ -182,7 +184,7 @@ def test_the_servers_own_origins_change_things_and_open_the_sockets(srv, teleop_
     origin = f"http://{name}:{port_of(srv)}"
     with srv.client(headers={"Origin": origin}) as http:
         assert http.post("api/estop").json()["estop"] is True
-        assert http.post("api/estop/release").json()["estop"] is False
+        assert srv.release(http).json()["estop"] is False
         assert http.put("api/mode", json={"mode": "parallel"}).status_code == 200
     client = teleop_factory(srv, headers={"Origin": origin})
     client.take_control()
@@ -195,7 +197,7 @@ def test_the_servers_own_origins_change_things_and_open_the_sockets(srv, teleop_
 def test_requests_without_an_origin_work_as_before(srv, teleop_factory):
     with srv.client() as http:
         assert http.post("api/estop").status_code == 200
-        assert http.post("api/estop/release").status_code == 200
+        assert srv.release(http).status_code == 200
         assert http.post("api/command", json={"vx": 0.1}).json()["accepted"] is True
     # The REST caller's lease ends on silence; read it from /api/state (a fresh snapshot), since a
     # new socket's first frame may be a state built before the command took the lease.
@@ -232,7 +234,7 @@ def test_configured_origins_and_the_origins_of_configured_hosts_pass(configured,
     origin = origin.format(port=port_of(configured))
     with configured.client(headers={"Origin": origin}) as http:
         assert http.post("api/estop").status_code == 200
-        assert http.post("api/estop/release").json()["estop"] is False
+        assert configured.release(http).json()["estop"] is False
     with websockets.sync.client.connect(configured.ws_url + "api/teleop", origin=origin, open_timeout=10) as ws:
         assert '"hello"' in ws.recv(timeout=10)
 
@@ -240,7 +242,7 @@ def test_configured_origins_and_the_origins_of_configured_hosts_pass(configured,
 @pytest.mark.parametrize("origin", ["http://dashboard.lan:3001", "https://dashboard.lan:3000", EVIL])
 def test_other_origins_stay_refused_with_extras_configured(configured, origin):
     with configured.client(headers={"Origin": origin}) as http:
-        assert http.post("api/estop/release").status_code == 403
+        assert configured.release(http).status_code == 403
     assert refused_handshake(configured.ws_url + "api/teleop", origin=origin).response.status_code == 403
 
 

@@ -54,7 +54,7 @@ def test_driving_without_the_right_token_is_refused(token_srv, headers, params, 
         for method, path, body in (
             ("post", "api/command", {"vx": 0.1}),
             ("put", "api/mode", {"mode": "in_place"}),
-            ("post", "api/estop/release", None),
+            ("post", "api/estop/release?generation=0", None),
             ("post", "api/reset", None),
             ("put", "api/limits", {"max_linear": 0.1, "max_angular": 0.5}),
         ):
@@ -79,16 +79,16 @@ def test_reading_and_estop_need_no_token(token_srv):
         assert http.get("api/info").json()["token_required"] is True
         assert http.post("api/solve", json={"mode": "in_place", "wz": 0.3}).status_code == 200
         assert http.post("api/estop").json()["estop"] is True
-        assert http.post("api/estop/release").status_code == 401
+        assert token_srv.release(http).status_code == 401
     with token_srv.client(headers=BEARER) as http:
-        assert http.post("api/estop/release").json()["estop"] is False
+        assert token_srv.release(http).json()["estop"] is False
 
 
 def test_websocket_without_token_watches_only(token_srv, teleop_factory):
     viewer = teleop_factory(token_srv)
     assert viewer.hello["can_drive"] is False and viewer.hello["token_required"] is True
     for message in ({"type": "take_control"}, {"type": "drive", "vx": 0.1, "vy": 0.0, "wz": 0.0},
-                    {"type": "mode", "mode": "in_place"}, {"type": "estop_release"}, {"type": "arm"}):
+                    {"type": "mode", "mode": "in_place"}, {"type": "estop_release", "generation": 0}, {"type": "arm"}):
         viewer.send(message)
         assert "needs the token" in viewer.wait_error()
     viewer.send({"type": "estop"})
@@ -102,7 +102,7 @@ def test_websocket_without_token_watches_only(token_srv, teleop_factory):
     driver = teleop_factory(token_srv, token=TOKEN)
     assert driver.hello["can_drive"] is True
     driver.take_control()
-    driver.send({"type": "estop_release"})
+    driver.release_estop()
     driver.wait_state(lambda s: not s["estop"])
     with driver.hold(vx=0.2):
         driver.wait_state(lambda s: s["phase"] == "drive")

@@ -82,7 +82,7 @@ def test_a_latched_estop_and_the_lease_carry_over(sim_srv):
         # Another client may not change the rover while this one holds the lease.
         other = http.post("api/geometry", json=ARCHIMEDE, headers={"X-Client-Id": "someone-else"})
         assert other.status_code == 409 and "holds control" in other.json()["detail"]
-        assert http.post("api/estop/release").status_code == 200
+        assert sim_srv.release(http).status_code == 200
         assert http.post("api/geometry", json=ARCHIMEDE).status_code == 200
 
 

@@ -4,10 +4,12 @@ watchdog, e-stop latch and release, control-lease conflicts."""
 from __future__ import annotations
 
 import math
+import threading
 
 import pytest
 
 from app.api.models import RoverStateOut
+from tests.app.conftest import DEADLINE
 
 #: The drive input of these tests [m/s], well inside the default speed limit.
 SPEED = 0.3
@@ -81,12 +83,12 @@ def test_estop_latches_until_released_and_needs_neutral_input_after(srv, teleop_
         driver.wait_state(lambda s: all(abs(w["speed"]) < 0.05 for w in s["wheels"]))
 
         # Another client cannot release it while the driver holds the lease.
-        bystander.send({"type": "estop_release"})
+        bystander.send({"type": "estop_release", "generation": latched["estop_generation"]})
         assert driver.id in bystander.wait_error()
         assert driver.wait_state(lambda s: True)["estop"] is True
 
         # Released while the key is still held: the rover waits for neutral input.
-        driver.send({"type": "estop_release"})
+        driver.send({"type": "estop_release", "generation": latched["estop_generation"]})
         waiting = driver.wait_state(lambda s: not s["estop"] and "release the drive controls" in s["message"])
         assert waiting["phase"] == "idle" and waiting["twist"]["vx"] == 0.0
     driver.wait_state(lambda s: s["message"] == "")
@@ -100,11 +102,12 @@ def test_rest_estop_is_open_to_anyone_and_latches(srv, teleop_factory):
         response = http.post("api/estop")
         assert response.status_code == 200
         assert response.json()["estop"] is True
+        generation = response.json()["generation"]
         watcher.wait_state(lambda s: s["phase"] == "estop")
         refused = http.post("api/command", json={"vx": 0.1})
         assert refused.status_code == 409
         assert "e-stop latched" in refused.json()["detail"]
-        released = http.post("api/estop/release")
+        released = http.post("api/estop/release", params={"generation": generation})
         assert released.status_code == 200 and released.json()["estop"] is False
     watcher.wait_state(lambda s: s["phase"] == "idle" and not s["estop"])
 
@@ -130,6 +133,62 @@ def test_a_release_naming_an_older_estop_keeps_a_later_one(srv, teleop_factory):
         assert watcher.wait_state(lambda s: True)["estop"] is True
         watcher.send({"type": "estop_release", "generation": later})
         watcher.wait_state(lambda s: not s["estop"] and s["estop_generation"] == later)
+
+
+def test_a_release_that_names_no_press_is_refused_and_the_latch_stays(srv, teleop_factory):
+    """REST (422 naming the query parameter) and the WebSocket (an error frame naming the
+    field): a release must say which press it releases."""
+    watcher = teleop_factory(srv)
+    with srv.client() as http:
+        seen = http.post("api/estop").json()["generation"]
+        refused = http.post("api/estop/release")
+        assert refused.status_code == 422
+        (error,) = refused.json()["detail"]
+        assert error["loc"] == ["query", "generation"] and error["type"] == "missing"
+        assert http.get("api/state").json()["estop"] is True
+        watcher.send({"type": "estop_release"})
+        assert "generation" in watcher.wait_error()
+        watcher.send({"type": "estop_release", "generation": None})
+        assert "generation" in watcher.wait_error()
+        assert watcher.wait_state(lambda s: True)["estop"] is True
+        assert http.get("api/state").json()["estop_generation"] == seen
+
+
+#: Rounds of a press racing a release of the press before it, over the real server.
+SERVER_RACES = 60
+
+
+def test_a_press_racing_a_release_of_the_earlier_press_stays_latched(srv):
+    """Two REST clients started together (a barrier): one presses, one releases the press it
+    saw. In whatever order the server takes them, the new press is latched afterwards."""
+    barrier = threading.Barrier(2, timeout=DEADLINE)
+    lost, refused = [], 0
+    with srv.client() as presser, srv.client() as releaser:
+        seen = presser.post("api/estop").json()["generation"]
+        for round_index in range(SERVER_RACES):
+            answers = {}
+
+            def press() -> None:
+                barrier.wait()
+                answers["press"] = presser.post("api/estop")
+
+            def release(seen=seen) -> None:
+                barrier.wait()
+                answers["release"] = releaser.post("api/estop/release", params={"generation": seen})
+
+            threads = [threading.Thread(target=press), threading.Thread(target=release)]
+            for thread in threads:
+                thread.start()
+            for thread in threads:
+                thread.join(DEADLINE)
+            assert answers["press"].status_code == 200 and answers["release"].status_code in (200, 409), answers
+            refused += answers["release"].status_code == 409
+            state = srv.state()
+            if not (state["estop"] and state["estop_generation"] == seen + 1):
+                lost.append((round_index, state["estop"], state["estop_generation"]))
+            seen += 1
+    assert lost == [], f"{len(lost)} of {SERVER_RACES} presses cleared by a release of the press before"
+    assert refused > 0  # not vacuous: some presses came first, or while a release was on its way
 
 
 def test_one_client_drives_the_others_watch(srv, teleop_factory):

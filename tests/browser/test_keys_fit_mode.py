@@ -61,7 +61,7 @@ def test_the_joystick_and_gamepad_sideways_axis_turns_where_the_keys_do(page, te
 def _ready(page, server, mode: str) -> None:
     server.wait_state(lambda s: s["lease_holder"] is None, "nobody holding control")
     if server.state()["estop"]:
-        httpx.post(server.url + "api/estop/release", timeout=10.0)
+        httpx.post(server.url + "api/estop/release", params={"generation": server.state()["estop_generation"]}, timeout=10.0)
     page.locator(f'#modes button[data-mode="{mode}"]').click()
     server.wait_state(lambda s: s["mode"] == mode and s["phase"] == "idle", f"mode {mode}, idle")
     page.locator("#log").click()  # keyboard focus on the page

@@ -126,5 +126,5 @@ def test_on_a_phone_the_estop_stops_and_the_rest_of_the_panel_opens_over_the_vie
     page.locator("#btn-take").wait_for(state="hidden")
     page.locator("#btn-estop").tap()
     teleop_server.wait_state(lambda s: s["estop"], "the e-stop latched from the phone")
-    httpx.post(teleop_server.url + "api/estop/release", timeout=10.0)
+    httpx.post(teleop_server.url + "api/estop/release", params={"generation": teleop_server.state()["estop_generation"]}, timeout=10.0)
     teleop_server.wait_state(lambda s: not s["estop"], "the e-stop released")

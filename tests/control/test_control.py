@@ -159,7 +159,7 @@ def test_estop_latches_and_refuses_drive(loop, backend):
     with pytest.raises(EStopLatched, match="e-stop latched"):
         loop.drive(np.array([0.3, 0.0, 0.0]), "test")
     wait_for(loop, lambda s: all(abs(w.speed) < 0.05 for w in s.wheels))
-    loop.release_estop("test")
+    loop.release_estop("test", state.estop_generation)
     wait_for(loop, lambda s: s.phase is Phase.IDLE and not s.estop and s.message == "")
 
 
@@ -171,7 +171,7 @@ def test_estop_and_release_go_through_the_backend(loop, backend):
     state = wait_for(loop, lambda s: s.phase is Phase.ESTOP)
     assert state.twist == (0.0, 0.0, 0.0) and state.icr is None and state.icr_commanded is None
     assert [w.steer_goal for w in state.wheels] == [w.steer_goal for w in driving.wheels]  # steering held
-    loop.release_estop("test")
+    loop.release_estop("test", state.estop_generation)
     assert backend.calls == ["estop", "release_estop"]
     wait_for(loop, lambda s: s.phase is Phase.IDLE and not s.estop)
     hold(loop, [0.2, 0.0, 0.0], lambda s: s.phase is Phase.DRIVE and s.twist[0] > 0.0)

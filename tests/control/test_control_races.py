@@ -333,13 +333,73 @@ def test_a_release_under_way_does_not_clear_an_estop_pressed_meanwhile(running):
         loop.estop("first")
         press.set()
         with pytest.raises(EStopLatched, match="pressed again by 'other'"):
-            loop.release_estop("op")
+            loop.release_estop("op", generation=1)  # the press the operator saw
         assert loop.estop_latched
-        loop.release_estop("op")  # a release that began after both e-stops clears them
+        loop.release_estop("op", generation=loop.estop_generation)  # one that has seen both clears them
         assert not loop.estop_latched
     finally:
         loop.stop()
     assert not violations(journal.entries)
+
+
+#: Rounds of one e-stop racing one release that names the press before it.
+PRESS_RACES = 200
+#: Most bytecode loops either racer burns before its call (see spin()).
+RACE_SPREAD = 40000
+
+
+@pytest.mark.parametrize("running", [False, True], ids=["caller_thread", "running_loop"])
+def test_a_release_naming_the_earlier_press_never_clears_a_press_racing_it(preemptive, running):
+    """An operator releases the press they saw while someone presses again: started together
+    (a barrier), in either order, the new press stays latched in the loop and in the backend."""
+    journal = Journal()
+    loop = make_loop(RecordingBackend(journal))
+    if running:
+        loop.start()
+    barrier = threading.Barrier(2, timeout=DEADLINE)
+    outcomes: list[str] = []
+    lost: list[int] = []
+
+    def press(rng: random.Random) -> None:
+        barrier.wait()
+        # A random head start for one or the other, wider than the barrier's wake-up of the
+        # thread that did not arrive last (about 0.1 ms): either may come first.
+        spin(rng, RACE_SPREAD)
+        loop.estop("other")
+
+    def release(rng: random.Random, seen: int) -> None:
+        barrier.wait()
+        spin(rng, RACE_SPREAD)
+        try:
+            loop.release_estop("op", seen)
+            outcomes.append("released before the press")
+        except EStopLatched:
+            outcomes.append("refused")
+
+    try:
+        loop.estop("first")
+        for round_index in range(PRESS_RACES):
+            seen = loop.estop_generation  # the press on the operator's screen
+            threads = [
+                threading.Thread(target=press, args=(random.Random(2 * round_index),)),
+                threading.Thread(target=release, args=(random.Random(2 * round_index + 1), seen)),
+            ]
+            for thread in threads:
+                thread.start()
+            for thread in threads:
+                thread.join(DEADLINE)
+            assert not any(thread.is_alive() for thread in threads), "a racer is stuck"
+            with journal.lock:
+                backend_last = next(e[0] for e in reversed(journal.entries) if e[0].startswith("backend_"))
+            if not (loop.estop_latched and loop.estop_generation == seen + 1 and backend_last == "backend_estop"):
+                lost.append(round_index)
+    finally:
+        loop.stop()
+    assert len(outcomes) == PRESS_RACES
+    assert lost == [], f"{len(lost)} of {PRESS_RACES} presses cleared by a release that named the one before"
+    # Not vacuous: in some rounds the press came before the release or while it was on its
+    # way (a running loop applies a release at its next tick, so there it nearly always does).
+    assert outcomes.count("refused") > 0, outcomes
 
 
 def test_release_and_arm_run_on_the_loop_thread_and_the_estop_on_the_callers():
@@ -349,7 +409,7 @@ def test_release_and_arm_run_on_the_loop_thread_and_the_estop_on_the_callers():
     loop.start()
     try:
         loop.estop("op")
-        loop.release_estop("op")
+        loop.release_estop("op", loop.estop_generation)
         loop.arm("op")
     finally:
         loop.stop()
@@ -362,7 +422,7 @@ def test_release_and_arm_without_a_running_loop_apply_on_the_callers_thread():
     loop = make_loop(backend)
     loop.estop("op")
     assert loop.estop_latched and loop.estop_generation == 1
-    loop.release_estop("op")
+    loop.release_estop("op", 1)
     loop.arm("op")
     assert not loop.estop_latched
     assert backend.threads == {"estop": ["MainThread"], "release_estop": ["MainThread"], "arm": ["MainThread"]}
@@ -383,7 +443,7 @@ def test_a_release_refused_by_the_backend_keeps_the_latch_and_arm_refusals_carry
     try:
         loop.estop("op")
         with pytest.raises(RuntimeError, match="not acknowledged"):
-            loop.release_estop("op")
+            loop.release_estop("op", loop.estop_generation)
         assert loop.estop_latched
         with pytest.raises(ArmRefused, match="link is LOST"):
             loop.arm("op")
@@ -395,6 +455,9 @@ def test_a_release_refused_by_the_backend_keeps_the_latch_and_arm_refusals_carry
 def test_release_generation_is_checked():
     loop = make_loop(RecordingBackend(Journal()))
     loop.estop("op")
+    with pytest.raises(ValueError, match="generation is required"):
+        loop.release_estop("op", None)
+    assert loop.estop_latched
     for bad in (-1, 2, 1.0, True, "1"):
         with pytest.raises(ValueError, match="generation"):
             loop.release_estop("op", generation=bad)
@@ -437,7 +500,7 @@ def test_a_release_the_loop_cannot_take_is_withdrawn_and_refused(monkeypatch):
         backend.block.set()  # the loop is stuck in its next tick
         assert backend.blocked.wait(DEADLINE)
         with pytest.raises(EStopLatched, match="did not take the e-stop release .* stays latched"):
-            loop.release_estop("op")
+            loop.release_estop("op", loop.estop_generation)
         with pytest.raises(ArmRefused, match="did not take the arm request"):
             loop.arm("op")
         backend.go.set()

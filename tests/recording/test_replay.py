@@ -139,7 +139,7 @@ def test_replay_port_is_read_only(recording):
         with pytest.raises(ReplayReadOnly, match="read-only"):
             call()
     port.estop("client")  # never fails: nothing moves anyway
-    port.release_estop("client")
+    port.release_estop("client", 1)
     assert port.snapshot() == replay.current_state()
     port.clear_traces()
     assert port.snapshot().trace_epoch != replay.state_at(replay.position()).trace_epoch
@@ -231,13 +231,28 @@ def test_the_scene_port_refuses_motion_during_a_replay_but_the_estop_reaches_the
     port.estop("viser:1")
     assert live_loop.estop_latched  # a replay on screen never swallows a stop
     with pytest.raises(ReplayReadOnly, match="back to live"):
-        port.release_estop("viser:1")
+        port.release_estop("viser:1", live_loop.estop_generation)
     assert live_loop.estop_latched
 
     port.use(None)
     assert not port.replaying and port.snapshot() == live_loop.snapshot()
-    port.release_estop("viser:1")
+    port.release_estop("viser:1", live_loop.estop_generation)
     assert not live_loop.estop_latched
+
+
+def test_the_scene_port_refuses_a_release_that_names_no_press(live_loop):
+    """The viewer panel's path: a release without a generation is refused, live or replaying,
+    and the latch stays."""
+    from app.runtime import PortSwitch
+
+    port = PortSwitch(live_loop)
+    port.estop("viser:1")
+    with pytest.raises(ValueError, match="generation is required"):
+        port.release_estop("viser:1", None)
+    assert live_loop.estop_latched
+    with pytest.raises(TypeError, match="generation"):
+        port.release_estop("viser:1")  # the old call, without one
+    assert live_loop.estop_latched
 
 
 def test_the_scene_port_passes_the_tab_source_so_the_lease_is_checked(live_loop):

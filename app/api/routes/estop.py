@@ -1,4 +1,5 @@
-"""The e-stop: any client may latch it (no token, no lease); releasing it needs both."""
+"""The e-stop: any client may latch it (no token, no lease); releasing it needs both, and names
+the press it releases (?generation=, required: 422 without it)."""
 
 from __future__ import annotations
 
@@ -31,9 +32,11 @@ async def estop(control: Control, source: Source) -> EStopOut:
 async def release(
     control: Control,
     driver: Driver,
-    generation: Annotated[int | None, Query(
-        ge=0, description="The estop_generation the operator saw: an e-stop pressed after it keeps the latch (409)"
-    )] = None,
+    generation: Annotated[int, Query(
+        ge=0,
+        description="Required: the estop_generation the operator saw. A release clears that press and "
+        "the ones before it, never a later one (409): a press nobody has seen stays latched",
+    )],
 ) -> EStopOut:
     with port_errors():
         # It waits for the control loop to apply it: off the event loop.

@@ -7,7 +7,9 @@ Client -> server (JSON text frames of at most 4096 bytes, MAX_TELEOP_FRAME):
     {"type": "release_control"}
     {"type": "mode", "mode": "..", "policy": "paper"|"twist" (optional)}
     {"type": "estop"}                        any client, no token needed
-    {"type": "estop_release"}, {"type": "arm"}
+    {"type": "estop_release", "generation": N}   N: the state's estop_generation the operator saw
+                                             (required); a later press stays latched (error)
+    {"type": "arm"}
 Server -> client:
     {"type": "hello", "client_id": "ws:N", "can_drive": bool, "token_required": bool,
      "watchdog_s", "lease_timeout_s", "state_rate_hz", "max_frame_bytes"}   once, first
