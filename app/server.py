@@ -18,19 +18,17 @@ import sys
 from pathlib import Path
 
 import uvicorn
-from fastapi import FastAPI, Request
-from fastapi.encoders import jsonable_encoder
+from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
+from fastapi.responses import HTMLResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from backend.jsonable import plain
-
 from . import relay
-from .api import openapi
+from .api import errors, openapi
 from .api.routes import ROUTERS, analysis, calibration, estop, recordings, replay, teleop
 from .foxglove_live import FoxgloveBridge, bind_socket
 from .guard import HostOriginGuard
@@ -230,11 +228,10 @@ def create_app(
     )
     app.state.settings = settings
 
-    @app.exception_handler(RequestValidationError)
-    async def validation_error(request: Request, error: RequestValidationError) -> JSONResponse:
-        # FastAPI's own handler echoes the input back, and a NaN or Infinity input cannot be
-        # rendered as JSON (a 500); plain() turns non-finite numbers into null.
-        return JSONResponse(status_code=422, content={"detail": plain(jsonable_encoder(error.errors()))})
+    # FastAPI's own handlers echo the input back, and a NaN, a lone surrogate or undecodable
+    # bytes cannot be rendered (a 500): app.api.errors sanitises what is echoed.
+    app.add_exception_handler(RequestValidationError, errors.validation_error)
+    app.add_exception_handler(StarletteHTTPException, errors.http_error)
 
     routers = (*ROUTERS, recordings.router, analysis.router, calibration.router, calibration.soil_router, replay.router,
                relay.router)

@@ -30,8 +30,8 @@ FASTAPI_VALIDATION_MODELS = ("HTTPValidationError", "ValidationError")
 #: Methods the guard lets through whatever their Origin, as OpenAPI spells them.
 _SAFE = frozenset(method.lower() for method in SAFE_METHODS)
 _METHODS = frozenset({"get", "put", "post", "delete", "options", "head", "patch", "trace"})
-#: FastAPI's answer (400 "There was an error parsing the body") to a body it cannot decode.
-BODY_UNREADABLE = "The body cannot be decoded as JSON text (it is not UTF-8)"
+#: The answer to a JSON body that cannot be decoded or parsed (app.api.errors.http_error).
+BODY_UNREADABLE = "The body cannot be read as JSON text (it is not UTF-8, or nests too deeply); detail says which"
 
 
 def install(app: FastAPI, *, max_body: int, any_origin: Iterable[tuple[str, str]] = ()) -> None:

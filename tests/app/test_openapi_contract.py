@@ -147,7 +147,7 @@ def test_a_body_that_is_not_utf8_is_a_documented_400(contract_server):
     with contract_server.client() as http:
         response = http.post("api/solve", content=b"\xff\xfe{", headers={"content-type": "application/json"})
     assert response.status_code == 400
-    assert response.json() == {"detail": "There was an error parsing the body"}
+    assert response.json()["detail"].startswith("the body is not UTF-8 text: byte ")
 
 
 def test_an_unknown_mode_is_a_422_listing_the_field(contract_server):
