@@ -66,6 +66,8 @@ def twist_from_json(payload: bytes) -> tuple[float, float, float]:
         message = json.loads(payload)
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ValueError(f"malformed JSON Twist: {error}") from None
+    except RecursionError:  # past the parser's nesting limit: refused like any bad Twist
+        raise ValueError("malformed JSON Twist: it nests too deeply to be parsed") from None
     if not isinstance(message, dict):
         raise ValueError("a JSON Twist must be an object with linear and angular")
     return _component(message, "linear", "x"), _component(message, "linear", "y"), _component(message, "angular", "z")

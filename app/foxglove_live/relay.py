@@ -151,6 +151,20 @@ def with_client_publish(text: str) -> str:
     return json.dumps({**message, "capabilities": capabilities, "supportedEncodings": encodings})
 
 
+def parse_frame(text: str) -> tuple[dict | None, str | None]:
+    """(the client's text frame as a JSON object, None), or (None, what is wrong with it): a
+    bad frame is answered with a status and the connection stays, as for every other."""
+    try:
+        parsed = json.loads(text)
+    except json.JSONDecodeError:
+        parsed = None
+    except RecursionError:  # the parser's nesting limit: a hostile frame, e.g. '[' * 60000
+        return None, "a text frame nests too deeply to be parsed; send one JSON object with an 'op'"
+    if not isinstance(parsed, dict):
+        return None, "a text frame must be one JSON object with an 'op'"
+    return parsed, None
+
+
 async def _pump(websocket: WebSocket, upstream, session: CommandSession, sender: _Sender) -> None:
     """Relay both ways until either side closes, with client publishing kept for `session`."""
 
@@ -164,12 +178,9 @@ async def _pump(websocket: WebSocket, upstream, session: CommandSession, sender:
                 session.publish(data)
                 continue
             text = message.get("text") or ""
-            try:
-                parsed = json.loads(text)
-            except json.JSONDecodeError:
-                parsed = None
-            if not isinstance(parsed, dict):
-                sender.status(STATUS_ERROR, "a text frame must be one JSON object with an 'op'")
+            parsed, problem = parse_frame(text)
+            if problem is not None:
+                sender.status(STATUS_ERROR, problem)
                 continue
             if parsed.get("op") == "advertise":
                 session.advertise(parsed)

@@ -306,6 +306,30 @@ def test_the_estop_and_bad_input_refuse_a_twist(fox, client_factory):
     assert state["phase"] == "estop" and state["twist"]["vx"] == 0.0
 
 
+#: Nested past Python's JSON parser's limit, inside the relay's largest frame (64 KiB).
+TOO_DEEP = "[" * 60000
+
+
+def test_a_frame_nested_too_deeply_is_a_status_and_the_connection_and_lease_stay(fox, client_factory):
+    """A text frame and a Twist nested past the parser's limit: each is answered with an error
+    status, like any bad frame; the connection stays open and keeps the lease it held."""
+    client = client_factory(fox)
+    client.advertise(4, "json")
+    with client.publishing(4, twist_json(vx=0.1)):
+        holder = fox.wait_state(lambda s: s["phase"] == "drive" and (s["lease_holder"] or "").startswith("foxglove:"))
+        client.ws.send(TOO_DEEP)
+        status = client.status_naming("a text frame nests too deeply")
+        assert status["level"] == 2  # error
+        client.publish(4, TOO_DEEP.encode())
+        client.status_naming("malformed JSON Twist: it nests too deeply")
+        # Still open and still the driver: the relay answers a later frame, the lease is the same.
+        client.ws.send("[1]")
+        client.status_naming("one JSON object")
+        state = fox.wait_state(lambda s: s["phase"] == "drive")
+        assert state["lease_holder"] == holder["lease_holder"]
+    fox.wait_state(_stopped)
+
+
 @pytest.fixture(scope="module")
 def fox_guarded(launch):
     server = launch(

@@ -11,7 +11,7 @@ import pytest
 
 from control import EStopLatched
 from app.foxglove_live.commands import CommandSession, twist_from_cdr, twist_from_json
-from app.foxglove_live.relay import with_client_publish
+from app.foxglove_live.relay import parse_frame, with_client_publish
 from control.lease import LeaseError
 
 
@@ -67,11 +67,29 @@ def test_json_twist_takes_linear_x_y_and_angular_z_and_missing_fields_are_zero()
         (b'{"linear": {"x": true}}', "linear.x must be a number"),
         (b"\xff", "malformed JSON"),
         (b'{"angular": {"z": 1' + b"0" * 400 + b"}}", "angular.z is out of range"),
+        (b"[" * 60000, "nests too deeply"),
     ],
 )
 def test_a_json_twist_that_is_not_one_is_refused_by_name(payload, named):
     with pytest.raises(ValueError, match=named):
         twist_from_json(payload)
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [("[" * 60000, "nests too deeply"), ("{nope", "one JSON object"), ("[1]", "one JSON object")],
+)
+def test_a_text_frame_that_is_not_an_object_is_named(text, named):
+    parsed, problem = parse_frame(text)
+    assert parsed is None and named in problem
+    assert parse_frame('{"op": "subscribe"}') == ({"op": "subscribe"}, None)
+
+
+def test_a_deeply_nested_json_twist_is_one_status_and_does_not_drive():
+    s, control, replies = session()
+    advertise(s)
+    s.publish(frame(1, b"[" * 60000))
+    assert control.drives == [] and len(replies) == 1 and "nests too deeply" in replies[0][1]
 
 
 def test_cdr_twist_is_six_doubles_after_the_encapsulation_header():
