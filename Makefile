@@ -16,7 +16,9 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# mypy first: strict on the packages pyproject's [tool.mypy] lists (kinematics, backend, control).
 test: $(STAMP)
+	$(VENV)/bin/mypy
 	$(PY) -m pytest
 
 run: $(STAMP)
@@ -32,4 +34,4 @@ scenarios: $(STAMP)
 	$(VENV)/bin/archimede scenario all --out reports
 
 clean:
-	rm -rf $(VENV) reports .pytest_cache .hypothesis
+	rm -rf $(VENV) reports .pytest_cache .hypothesis .mypy_cache

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import threading
 
+from typing import Any
+
 import numpy as np
 
 #: How many recent ticks the jitter statistics cover.
@@ -39,7 +41,7 @@ class Diagnostics:
             self._busy[index] = busy
             self._index += 1
 
-    def report(self, ticks: int, window_s: float | None = None) -> dict:
+    def report(self, ticks: int, window_s: float | None = None) -> dict[str, Any]:
         """Statistics over the last `window_s` [s] (at most DIAGNOSTIC_WINDOW ticks, the default):
         p50, p99, p99.9 and max of the lateness and the compute time per tick [s]; ticks: how many
         ticks the loop has published."""
@@ -64,7 +66,7 @@ class Diagnostics:
         }
 
 
-def _stats(values: np.ndarray) -> dict:
+def _stats(values: np.ndarray) -> dict[str, float | None]:
     """p50, p99, p99.9 and max of `values` [s], or None each when there are none."""
     if values.size == 0:
         return {"p50": None, "p99": None, "p999": None, "max": None}

@@ -14,6 +14,8 @@ import logging
 import math
 import threading
 
+from typing import Any
+
 import numpy as np
 
 from backend.interface import Telemetry
@@ -165,7 +167,7 @@ class Estimator:
             self.trace_epoch += 1
         self._next_trace_t = 0.0
 
-    def traces(self, since: float | None = None) -> dict:
+    def traces(self, since: float | None = None) -> dict[str, Any]:
         """Truth and odometry traces newer than `since` [s, loop time]: arrays (K, 3) of t, x, y."""
         with self._trace_lock:
             return {

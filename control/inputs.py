@@ -12,9 +12,11 @@ import dataclasses
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from kinematics import RoverGeometry
+from kinematics.arrays import FloatArray
 
 from .schedule import Watchdog
 
@@ -27,7 +29,7 @@ class UnreachableMode(ValueError):
     a valid mode in a conflict with the rover as it is, so the API answers 409, not 422."""
 
 
-def finite_twist(twist, name: str = "twist") -> np.ndarray:
+def finite_twist(twist: ArrayLike, name: str = "twist") -> np.ndarray:
     """`twist` as a new array [vx m/s, vy m/s, wz rad/s]; ValueError unless it is three finite
     numbers within |(vx, vy)| <= API_MAX_LINEAR_SPEED and |wz| <= API_MAX_YAW_RATE."""
     try:
@@ -65,7 +67,7 @@ def twist_from_icr(icr_x: float, icr_y: float, speed: float, geometry: RoverGeom
     return np.array([wz * icr_y, -wz * icr_x, wz])
 
 
-def limit_scale(request, max_linear: float, max_yaw: float) -> float:
+def limit_scale(request: FloatArray, max_linear: float, max_yaw: float) -> float:
     """The factor in (0, 1] that scales twist `request` [vx m/s, vy m/s, wz rad/s] down uniformly
     (ICR kept) to |(vx, vy)| <= max_linear [m/s] and |wz| <= max_yaw [rad/s]."""
     linear = math.hypot(request[0], request[1])

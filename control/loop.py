@@ -347,11 +347,11 @@ class ControlLoop:
         """The latest published state (the same object until the next tick)."""
         return self._publisher.snapshot()
 
-    def traces(self, since: float | None = None) -> dict:
+    def traces(self, since: float | None = None) -> dict[str, object]:
         """Truth and odometry traces newer than `since` [s, loop time]: arrays (K, 3) of t, x, y."""
         return self._estimator.traces(since)
 
-    def diagnostics(self, window_s: float | None = None) -> dict:
+    def diagnostics(self, window_s: float | None = None) -> dict[str, object]:
         """Loop timing over the last `window_s` seconds (at most DIAGNOSTIC_WINDOW ticks, the
         default): tick lateness behind schedule and compute time per tick [s]."""
         return self._diagnostics.report(self._publisher.ticks, window_s)

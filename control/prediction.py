@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from kinematics.preview import integrate_twists
 
@@ -54,7 +55,7 @@ class Predictor:
         """Forget the commands sent (after a reset: the rover was put back, stopped)."""
         self._count = 0
 
-    def predict(self, now: float, pose, telemetry_age: float | None, delay: float) -> None:
+    def predict(self, now: float, pose: ArrayLike, telemetry_age: float | None, delay: float | None) -> None:
         """Update `pose` and `path` at loop time `now` [s] from the odometry `pose` (x, y, yaw)
         of the newest telemetry, its age [s] (None: no telemetry yet) and the one-way `delay` [s]
         (None: unknown, taken as 0)."""

@@ -16,6 +16,8 @@ import math
 import threading
 from collections.abc import Callable
 
+from typing import Any
+
 import numpy as np
 
 from backend.interface import WHEEL_NAMES, BackendHealth, BackendStatus
@@ -45,7 +47,7 @@ class Publisher:
         self._full_status = full_status
         self._lock = threading.Lock()  # guards the published copies and the cache
         self._tick = 0  # publications so far (_lock)
-        self._pub: dict = {
+        self._pub: dict[str, Any] = {
             name: np.zeros(size)
             for name, size in (
                 ("command", 3), ("twist", 3), ("steer", 4), ("steer_goal", 4), ("rate", 4),
@@ -174,7 +176,7 @@ class Publisher:
             )
             for i in range(4)
         )
-        truth = tuple(float(v) for v in pub["truth"]) if pub["has_truth"] else None
+        truth = _six(pub["truth"]) if pub["has_truth"] else None
         odometry = pub["odometry_pose"]
         error = math.hypot(odometry[0] - truth[0], odometry[1] - truth[1]) if truth is not None else None
         return RoverState(
@@ -259,6 +261,12 @@ class Publisher:
 def triple(values: np.ndarray) -> tuple[float, float, float]:
     """Three floats from an array, e.g. a twist [vx m/s, vy m/s, wz rad/s]."""
     return (float(values[0]), float(values[1]), float(values[2]))
+
+
+def _six(values: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """Six floats from an array: a pose (x, y, z [m], roll, pitch, yaw [rad])."""
+    x, y, z, roll, pitch, yaw = (float(v) for v in values)
+    return (x, y, z, roll, pitch, yaw)
 
 
 def _point(values: np.ndarray) -> tuple[float, float] | None:

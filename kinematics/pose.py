@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def checked_pose(pose, extent: float | None = None, bound: str = "the terrain's extent") -> tuple[float, float, float] | None:
+def checked_pose(pose: object, extent: float | None = None, bound: str = "the terrain's extent") -> tuple[float, float, float] | None:
     """pose as (x [m], y [m], yaw [rad]) floats, or None for None (the caller's default pose).
 
     ValueError unless it is three finite numbers; with `extent` [m], also unless |x| and |y|
