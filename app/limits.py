@@ -3,6 +3,10 @@ analysis costs milliseconds to seconds of work, a GET needs neither the Origin c
 token, and any web page can send one with a no-cors request. So each client has one such
 request in flight at a time, and the server a few in all; another one is refused at once
 (429, or 503 when the server's share is taken), with Retry-After, before routing or validation.
+An analysis is its own kind with wider bounds: it runs in the analysis worker's process, off
+this one's interpreter, a report is made once per file and shared by every request for it, and
+the page asks for a report while its plots load; its files (plots, tables) are not bounded, since
+they are served from that one report.
 
 A client is the connection's address and where the request comes from: a browser marks a
 request another site's page makes with `Sec-Fetch-Site: cross-site` (or same-site), and older
@@ -19,25 +23,31 @@ import re
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-#: The expensive requests: (method, path pattern).
+#: The expensive requests: (method, path pattern, kind).
 EXPENSIVE = (
-    ("GET", re.compile(r"/api/preview")),
-    ("GET", re.compile(r"/api/regions")),
-    ("POST", re.compile(r"/api/regions")),
-    ("GET", re.compile(r"/api/recordings/[^/]+/analysis(/[^/]+)?")),
+    ("GET", re.compile(r"/api/preview"), "compute"),
+    ("GET", re.compile(r"/api/regions"), "compute"),
+    ("POST", re.compile(r"/api/regions"), "compute"),
+    ("GET", re.compile(r"/api/recordings/[^/]+/analysis"), "analysis"),
 )
-#: Expensive requests in flight: per client, in all, and from other sites' pages in all.
+#: Expensive requests in flight: per client, in all, and from other sites' pages in all; for
+#: the computations made on this process's interpreter (PER_CLIENT, TOTAL, FOREIGN_TOTAL) and
+#: for the analyses made in the worker's (ANALYSIS_*).
 PER_CLIENT = 1
 TOTAL = 4
 FOREIGN_TOTAL = 2
+ANALYSIS_PER_CLIENT = 4
+ANALYSIS_TOTAL = 8
+ANALYSIS_FOREIGN_TOTAL = 2
 #: What a refusal asks the client to wait [s].
 RETRY_AFTER_S = 1
 #: Sec-Fetch-Site values of a request another site's page made.
 FOREIGN_SITES = frozenset({b"cross-site", b"same-site"})
 
 
-def expensive(method: str, path: str) -> bool:
-    return any(method == m and pattern.fullmatch(path) for m, pattern in EXPENSIVE)
+def expensive(method: str, path: str) -> str | None:
+    """The kind of an expensive request ("compute" or "analysis"), None for any other."""
+    return next((kind for m, pattern, kind in EXPENSIVE if method == m and pattern.fullmatch(path)), None)
 
 
 def client_key(scope: Scope) -> tuple[str, bytes]:
@@ -57,53 +67,61 @@ def client_key(scope: Scope) -> tuple[str, bytes]:
 
 
 class ExpensiveLimit:
-    """Pure-ASGI middleware: expensive requests beyond the bounds get 429/503 at once."""
+    """Pure-ASGI middleware: expensive requests beyond the bounds get 429/503 at once.
+    per_client, total, foreign_total: the computations' bounds (the analyses' are ANALYSIS_*)."""
 
     def __init__(self, app: ASGIApp, per_client: int = PER_CLIENT, total: int = TOTAL,
                  foreign_total: int = FOREIGN_TOTAL) -> None:
         self.app = app
-        self.per_client, self.total, self.foreign_total = per_client, total, foreign_total
-        # Touched only on the event loop: no lock needed.
-        self._in_flight: dict[tuple[str, bytes], int] = {}
-        self._count = 0
-        self._foreign = 0
+        self._bounds = {
+            "compute": (per_client, total, foreign_total),
+            "analysis": (ANALYSIS_PER_CLIENT, ANALYSIS_TOTAL, ANALYSIS_FOREIGN_TOTAL),
+        }
+        # Touched only on the event loop: no lock needed. Keyed by kind, then client.
+        self._in_flight: dict[str, dict[tuple[str, bytes], int]] = {kind: {} for kind in self._bounds}
+        self._count = dict.fromkeys(self._bounds, 0)
+        self._foreign = dict.fromkeys(self._bounds, 0)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or not expensive(scope["method"], scope["path"]):
+        kind = expensive(scope["method"], scope["path"]) if scope["type"] == "http" else None
+        if kind is None:
             await self.app(scope, receive, send)
             return
         key = client_key(scope)
         foreign = key[1] != b""
-        problem = self._problem(key, foreign)
+        problem = self._problem(kind, key, foreign)
         if problem is not None:
             await _refuse(send, *problem)
             return
-        self._in_flight[key] = self._in_flight.get(key, 0) + 1
-        self._count += 1
-        self._foreign += foreign
+        clients = self._in_flight[kind]
+        clients[key] = clients.get(key, 0) + 1
+        self._count[kind] += 1
+        self._foreign[kind] += foreign
         try:
             await self.app(scope, receive, send)
         finally:
-            left = self._in_flight[key] - 1
+            left = clients[key] - 1
             if left:
-                self._in_flight[key] = left
+                clients[key] = left
             else:
-                del self._in_flight[key]
-            self._count -= 1
-            self._foreign -= foreign
+                del clients[key]
+            self._count[kind] -= 1
+            self._foreign[kind] -= foreign
 
-    def _problem(self, key: tuple[str, bytes], foreign: bool) -> tuple[int, str] | None:
-        if self._in_flight.get(key, 0) >= self.per_client:
-            return 429, (f"this client already has {self.per_client} preview, regions or analysis request in flight; "
-                         f"wait for its answer (retry after {RETRY_AFTER_S} s)")
-        if self._count >= self.total or (foreign and self._foreign >= self.foreign_total):
-            return 503, (f"the server is computing as many previews, regions and analyses as it allows; "
+    def _problem(self, kind: str, key: tuple[str, bytes], foreign: bool) -> tuple[int, str] | None:
+        per_client, total, foreign_total = self._bounds[kind]
+        what = "preview or regions" if kind == "compute" else "analysis"
+        if self._in_flight[kind].get(key, 0) >= per_client:
+            return 429, (f"this client already has {per_client} {what} request(s) in flight; "
+                         f"wait for an answer (retry after {RETRY_AFTER_S} s)")
+        if self._count[kind] >= total or (foreign and self._foreign[kind] >= foreign_total):
+            return 503, (f"the server is computing as many {what} requests as it allows; "
                          f"retry after {RETRY_AFTER_S} s")
         return None
 
     @property
     def in_flight(self) -> int:
-        return self._count
+        return sum(self._count.values())
 
 
 async def _refuse(send: Send, status: int, detail: str) -> None:

@@ -9,6 +9,7 @@ import gc
 import sys
 
 from app import collector as collector_module
+from app import limits
 from app.limits import ExpensiveLimit
 from app.server import create_app
 from app.settings import Settings
@@ -57,8 +58,8 @@ def test_a_second_expensive_request_of_a_client_is_refused_at_once_while_another
         first = asyncio.create_task(_request(limit, "127.0.0.1"))
         assert await asyncio.wait_for(inner.entered.get(), DEADLINE) == "127.0.0.1"
 
-        # The same client again, any expensive route: refused without waiting for the first.
-        for path, method in (("/api/preview", "GET"), ("/api/regions", "POST"), ("/api/recordings/a.mcap/analysis", "GET")):
+        # The same client again, any computing route: refused without waiting for the first.
+        for path, method in (("/api/preview", "GET"), ("/api/regions", "POST"), ("/api/regions", "GET")):
             status, headers = await asyncio.wait_for(_request(limit, "127.0.0.1", path, method), DEADLINE)
             assert status == 429 and headers[b"retry-after"] == b"1", (path, status)
 
@@ -80,6 +81,28 @@ def test_a_second_expensive_request_of_a_client_is_refused_at_once_while_another
         assert [status for status, _ in results] == [200, 200, 200, 200]
         # Its request answered, the client may ask again.
         assert (await asyncio.wait_for(_request(limit, "127.0.0.1"), DEADLINE))[0] == 200
+
+    asyncio.run(scenario())
+
+
+def test_analyses_are_bounded_apart_from_the_computations_and_their_files_not_at_all():
+    """An analysis runs in the worker's process and is shared by every request for its file: a
+    client may have ANALYSIS_PER_CLIENT in flight beside its preview, then is refused; the
+    report's plots and tables are served from that report, unbounded."""
+    async def scenario() -> None:
+        inner = _HeldApp()
+        limit = ExpensiveLimit(inner)
+        held = [asyncio.create_task(_request(limit, "127.0.0.1"))]  # a preview
+        await asyncio.wait_for(inner.entered.get(), DEADLINE)
+        for _ in range(limits.ANALYSIS_PER_CLIENT):
+            held.append(asyncio.create_task(_request(limit, "127.0.0.1", "/api/recordings/a.mcap/analysis")))
+            await asyncio.wait_for(inner.entered.get(), DEADLINE)
+        status, _ = await _request(limit, "127.0.0.1", "/api/recordings/b.mcap/analysis")
+        assert status == 429
+        held.append(asyncio.create_task(_request(limit, "127.0.0.1", "/api/recordings/a.mcap/analysis/plot.png")))
+        await asyncio.wait_for(inner.entered.get(), DEADLINE)
+        inner.release.set()
+        assert {s for s, _ in await asyncio.wait_for(asyncio.gather(*held), DEADLINE)} == {200}
 
     asyncio.run(scenario())
 

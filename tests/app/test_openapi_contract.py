@@ -174,6 +174,9 @@ def test_the_live_server_keeps_its_openapi_contract(contract_server, tmp_path):
         "--workers", "1",
         "--generation-database", "none",  # nothing written to the tree, nothing carried between runs
         "--request-timeout", "120",
+        # Speed is the benches' to measure, not this contract's: schemathesis' own response-time
+        # check (10 s by default under --checks all) failed on a report made on a busy machine.
+        "--max-response-time", "120",
         "--no-color",
     ]  # fmt: skip
     env = {**os.environ, "SCHEMATHESIS_HOOKS": str(HOOKS)}
