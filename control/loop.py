@@ -278,25 +278,24 @@ class ControlLoop:
         self.drive(twist_from_icr(icr_x, icr_y, speed, self._geometry), source)
 
     def estop(self, source: str) -> None:
-        """Latch the e-stop here and in the backend (Backend.estop(): the rover link latches
-        its own e-stop and disarms) and stop the wheels now, on the caller's thread; any client
-        may do this. When it returns, no moving command goes out until a release that began
-        after it (the tick sending now, if any, has finished; the next ones see the latch)."""
+        """Latch the e-stop here and in the backend (Backend.estop(): the rover link latches its own
+        e-stop and disarms), stop the wheels and publish that, on the caller's thread; any client may.
+        When it returns, no moving command goes out until a release that began after it."""
         self._gate.estop(source)
+        with self._lock:
+            generation = self._gate.generation if self._gate.latched else None
+        if generation is not None:  # a state showing the stop now, not at the next tick
+            self._publisher.publish_estop(generation, f"e-stop latched by {source}; release it to drive")
+            self._publisher.notify()
 
     def release_estop(self, source: str, generation: int) -> None:
-        """Unlatch the e-stop (the lease must be free or the caller's): the backend's latch
-        first, then this loop's, applied by the loop thread. The rover stays still until the
-        drive input has gone neutral, and a backend that needs arming needs arm() again.
-
-        `generation`, required, is the estop_generation the operator saw: the release clears no
-        press after it (taking "the current one" would clear a press nobody saw). EStopLatched
-        when an e-stop came after it (the latch stays), or when the loop did not apply the
-        release in time; UnknownEStop for one not reached yet; ValueError for None or a non-int."""
-        if generation is None:
-            raise ValueError("generation is required: name the estop_generation the operator saw")
+        """Unlatch the e-stop (the lease must be free or the caller's): the backend's latch first,
+        then this loop's, on the loop thread. The rover stays still until the drive input is
+        neutral; a backend that needs arming needs arm() again. `generation`, required, is the
+        estop_generation the operator saw: no press after it is cleared. EStopLatched when one
+        came after it or the loop did not apply it in time; UnknownEStop for one not reached yet."""
         if not (isinstance(generation, int) and not isinstance(generation, bool) and generation >= 0):
-            raise ValueError(f"generation must be an e-stop generation, an int >= 0, got {generation!r}")
+            raise ValueError(f"generation is required, an e-stop generation (an int >= 0), got {generation!r}")
         with self._lock:
             current = self._gate.generation
         if generation > current:

@@ -135,6 +135,18 @@ class Publisher:
                 np.copyto(pub["predicted_path"], predictor.path)
             self._tick += 1
 
+    def publish_estop(self, generation: int, message: str) -> None:
+        """Show e-stop `generation` at once, between two ticks: latched, phase e-stop, no twist and
+        every wheel goal zero and no ICR, as the stop the caller's thread has just sent the backend; the
+        loop's next tick publishes the same state of its own."""
+        with self._lock:
+            pub = self._pub
+            pub["estop"], pub["estop_generation"], pub["phase"], pub["message"] = True, generation, Phase.ESTOP, message
+            for name in ("command", "twist", "speed_goal"):
+                pub[name][:] = 0.0
+            pub["icr_commanded"][:] = pub["icr"][:] = math.nan  # stopped: no ICR
+            self._tick += 1
+
     def snapshot(self) -> RoverState:
         """The latest published state (the same object until the next publication)."""
         with self._lock:

@@ -408,7 +408,32 @@ def test_the_tick_that_latches_an_e_stop_wakes_the_state_stream(backend):
     assert woken == []
     control.estop("test")
     control.step()
-    assert woken == [True]
+    assert woken and all(woken)
+    seen = len(woken)
     control.step()  # the same e-stop, still latched: not news
-    assert woken == [True]
+    assert len(woken) == seen
+    control.stop()
+
+
+def test_an_e_stop_is_published_on_the_callers_thread_before_the_next_tick(backend):
+    """The state after estop() returns shows the latch and zero wheel goals, and the listeners
+    (the state stream) are told at once: a viewer need not wait for the loop's next tick."""
+    control = ControlLoop(backend, GEOMETRY, ControlConfig(confirm_s=0.0))
+    woken: list[RoverState] = []
+    control.add_listener(lambda: woken.append(control.snapshot()))
+    control.drive([0.2, 0.0, 0.0], "driver")
+    for _ in range(200):
+        control.step()
+        if any(w.speed_goal != 0.0 for w in control.snapshot().wheels):
+            break
+    moving = control.snapshot()
+    assert moving.phase is Phase.DRIVE and any(w.speed_goal != 0.0 for w in moving.wheels)
+    woken.clear()
+    control.estop("test")
+    state = control.snapshot()  # no tick since
+    assert state.estop and state.phase is Phase.ESTOP and state.estop_generation == moving.estop_generation + 1
+    assert all(w.speed_goal == 0.0 for w in state.wheels) and state.twist == (0.0, 0.0, 0.0)
+    assert woken and woken[0].estop
+    control.step()
+    assert control.snapshot().estop and all(w.speed_goal == 0.0 for w in control.snapshot().wheels)
     control.stop()
