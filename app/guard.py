@@ -37,6 +37,8 @@ from collections.abc import Iterable
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from .tarpit import Tarpit
+
 log = logging.getLogger(__name__)
 
 #: Methods a browser sends without an Origin check here: they change nothing in this app.
@@ -163,7 +165,8 @@ class HostOriginGuard:
     """403 for a foreign Host, and for a foreign Origin on a WebSocket handshake or a changing
     request. `port` is the bound TCP port; `bound_host` the address bound (a wildcard adds no
     name); `allowed_hosts` / `allowed_origins` the configured extras (see the module doc);
-    `any_origin` (method, path) pairs that skip the Origin check."""
+    `any_origin` (method, path) pairs that skip the Origin check; `tarpit` holds the refusals of
+    a client refused again and again (app.tarpit; a default one)."""
 
     def __init__(
         self,
@@ -174,6 +177,7 @@ class HostOriginGuard:
         allowed_hosts: Iterable[str] = (),
         allowed_origins: Iterable[str] = (),
         any_origin: Iterable[tuple[str, str]] = (),
+        tarpit: Tarpit | None = None,
     ) -> None:
         if not 0 < port < 65536:
             raise ValueError(f"port {port} is not a bound TCP port (1-65535); pass the port the server bound")
@@ -197,6 +201,9 @@ class HostOriginGuard:
         self.origins = frozenset(parse_origin(entry, trailing_slash=True) for entry in allowed_origins)
         self.any_origin = frozenset(any_origin)
         self._logged: set[str] = set()
+        # A client refused again and again waits for its 403s (app.tarpit): a flood of foreign
+        # requests answered at once took the interpreter the control loop shares.
+        self._tarpit = tarpit if tarpit is not None else Tarpit()
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] not in ("http", "websocket"):
@@ -219,6 +226,8 @@ class HostOriginGuard:
             await self.app(scope, receive, send)
             return
         self._warn(f"refused {scope.get('method', 'WebSocket')} {scope['path']}: {problem}")
+        client = scope["client"][0] if scope.get("client") else None
+        await self._tarpit.hold((client, tuple(origin_values) or tuple(host_values)))
         await self._refuse(scope, send, problem)
 
     def _arrival(self, scope: Scope) -> frozenset[HostName]:

@@ -14,14 +14,26 @@ browsers still name that page in `Origin`. The operator's own page (same-origin,
 GET) and a hostile page in the same browser are then two clients, so the page cannot take the
 operator's slot, and foreign requests together may hold at most FOREIGN_TOTAL of the TOTAL
 slots, so other sites' pages cannot take the server's.
+
+One in flight does not bound a rate: a client whose computation is answered can ask again at
+once, and a loop of 2.4 ms previews would keep this interpreter busy. So a client other than the
+machine's own same-origin one (a loopback address, no other site's page) starts at most
+COMPUTE_RATE_HZ computations a second (a bucket of COMPUTE_BURST). A client refused again and
+again waits for its refusals (app.tarpit).
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
+import time
+from collections import OrderedDict
+from collections.abc import Callable
 
 from starlette.types import ASGIApp, Receive, Scope, Send
+
+from .tarpit import MAX_CLIENTS, Tarpit
 
 #: The expensive requests: (method, path pattern, kind).
 EXPENSIVE = (
@@ -39,6 +51,9 @@ FOREIGN_TOTAL = 2
 ANALYSIS_PER_CLIENT = 4
 ANALYSIS_TOTAL = 8
 ANALYSIS_FOREIGN_TOTAL = 2
+#: Computations a client other than the local same-origin one may start per second, and at once.
+COMPUTE_RATE_HZ = 10.0
+COMPUTE_BURST = 10.0
 #: What a refusal asks the client to wait [s].
 RETRY_AFTER_S = 1
 #: Sec-Fetch-Site values of a request another site's page made.
@@ -66,13 +81,45 @@ def client_key(scope: Scope) -> tuple[str, bytes]:
     return host, b""
 
 
+def rate_bounded(key: tuple[str, bytes]) -> bool:
+    """Whether the computation rate bound applies: to every client but a loopback address with no
+    other site's page behind the request (the operator's own tools and page on this machine)."""
+    host, site = key
+    try:
+        local = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        local = host == "localhost"
+    return site != b"" or not local
+
+
+class RateBuckets:
+    """A token bucket per client: `take(key)` is False when the client has used its rate."""
+
+    def __init__(self, rate_hz: float, burst: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.rate_hz, self.burst, self._clock = rate_hz, burst, clock
+        self._buckets: OrderedDict[tuple[str, bytes], tuple[float, float]] = OrderedDict()  # key -> (tokens, when)
+
+    def take(self, key: tuple[str, bytes]) -> bool:
+        now = self._clock()
+        tokens, then = self._buckets.pop(key, (self.burst, now))
+        tokens = min(self.burst, tokens + (now - then) * self.rate_hz)
+        allowed = tokens >= 1.0
+        self._buckets[key] = (tokens - 1.0 if allowed else tokens, now)
+        if len(self._buckets) > MAX_CLIENTS:
+            self._buckets.popitem(last=False)
+        return allowed
+
+
 class ExpensiveLimit:
     """Pure-ASGI middleware: expensive requests beyond the bounds get 429/503 at once.
     per_client, total, foreign_total: the computations' bounds (the analyses' are ANALYSIS_*)."""
 
     def __init__(self, app: ASGIApp, per_client: int = PER_CLIENT, total: int = TOTAL,
-                 foreign_total: int = FOREIGN_TOTAL) -> None:
+                 foreign_total: int = FOREIGN_TOTAL, tarpit: Tarpit | None = None,
+                 rate: RateBuckets | None = None) -> None:
         self.app = app
+        self._tarpit = tarpit if tarpit is not None else Tarpit()
+        self._rate = rate if rate is not None else RateBuckets(COMPUTE_RATE_HZ, COMPUTE_BURST)
         self._bounds = {
             "compute": (per_client, total, foreign_total),
             "analysis": (ANALYSIS_PER_CLIENT, ANALYSIS_TOTAL, ANALYSIS_FOREIGN_TOTAL),
@@ -90,7 +137,11 @@ class ExpensiveLimit:
         key = client_key(scope)
         foreign = key[1] != b""
         problem = self._problem(kind, key, foreign)
+        if problem is None and kind == "compute" and rate_bounded(key) and not self._rate.take(key):
+            problem = 429, (f"this client asked for more than {COMPUTE_RATE_HZ:g} previews or regions a second; "
+                            f"retry after {RETRY_AFTER_S} s")
         if problem is not None:
+            await self._tarpit.hold(key)
             await _refuse(send, *problem)
             return
         clients = self._in_flight[kind]
