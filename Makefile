@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed-stamp
 HOST ?= 127.0.0.1
 PORT ?= 8000
 
-.PHONY: install test run bench scenarios clean
+.PHONY: install test run bench scenarios readme-tests clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,10 @@ run: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/archimede bench all --json docs/bench.json
 	$(PY) -m bench.readme --json docs/bench.json --readme README.md
+
+# The README's test count, from the collection (tests/test_readme.py checks it).
+readme-tests: $(STAMP)
+	$(PY) -m devtools.readme_tests
 
 scenarios: $(STAMP)
 	$(VENV)/bin/archimede scenario all --out reports
