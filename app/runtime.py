@@ -34,7 +34,7 @@ from recording import SessionRecorder
 from .analysis_worker import AnalysisWorker
 from .calibration_jobs import CalibrationJobs
 from control import ControlLoop
-from .gui import RoverGui
+from .gui import RoverGui, ScenePanel
 from .gui.whatif import WhatIfPanel
 from .port import ControlPort
 from .replay import Replay, ReplayPort, ReplayReadOnly
@@ -127,6 +127,7 @@ class Runtime:
         self.viser_port: int | None = None
         self.viser_secret: str | None = None  # the relay's pass to the private viser port
         self.scene: RoverScene | None = None
+        self.scene_panel: ScenePanel | None = None  # the viewer's folder operating the scene
         self.motion: MotionOverlay | None = None
         self.gui: RoverGui | None = None
         self.whatif: WhatIfPanel | None = None
@@ -171,6 +172,7 @@ class Runtime:
                 max_yaw_rate=self.settings.control.max_yaw_rate,
             )
             self.scene = RoverScene(self.viser, self.geometry, urdf_path(self.settings.rover.wheel_set), self.port)
+            self.scene_panel = ScenePanel.for_scene(self.viser, self.scene)
             sim = self.settings.rover.backend == "sim"
             self.whatif = WhatIfPanel(self.viser, self.port, self.geometry, apply=self.apply_geometry if sim else None)
             self.motion = MotionOverlay(self.viser, self.geometry, self.settings, self.scene.base_height)
@@ -189,7 +191,7 @@ class Runtime:
             self._scene_thread.join(timeout=1.0)
             self._scene_thread = None
         _quietly(self.close_replay, "close_replay")
-        for name in ("motion", "whatif", "scene", "gui"):
+        for name in ("motion", "whatif", "scene_panel", "scene", "gui"):
             part = getattr(self, name)
             if part is not None:
                 _quietly(part.close, f"{name}.close")
@@ -244,8 +246,10 @@ class Runtime:
             self.recorder.geometry = geometry
             _quietly(old.close, "backend.close")
             with self._scene_lock:
+                _quietly(self.scene_panel.close, "scene_panel.close")
                 _quietly(self.scene.close, "scene.close")
                 self.scene = RoverScene(self.viser, geometry, urdf, self.port)
+                self.scene_panel = ScenePanel.for_scene(self.viser, self.scene)
                 _quietly(self.motion.close, "motion.close")
                 self.motion = MotionOverlay(self.viser, geometry, self.settings, self.scene.base_height)
             self.whatif.set_geometry(geometry)
@@ -364,7 +368,7 @@ class Runtime:
                 with self._scene_lock:
                     scene, motion = self.scene, self.motion
                     scene.update(state)
-                    motion.update(state, float(scene.ground_frame.origin[2]), scene.target_icr, scene.icr_speed)
+                    motion.update(state, scene.ground_height, scene.target_icr, scene.icr_speed)
                 self.gui.update(state)
                 self.whatif.update(state)
                 failures = 0

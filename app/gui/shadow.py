@@ -1,34 +1,20 @@
-"""The shadow simulation as a shadowed backend reports it (RoverState.backend_facts.shadow), and
-how far the rover is from it. Poses: x, y, z [m], roll, pitch, yaw [rad]."""
+"""How far the rover is from the shadow simulation a shadowed backend reports
+(RoverState.backend_facts.shadow; its pose is read by app.scene.shadow, which draws it).
+Poses: x, y, z [m], roll, pitch, yaw [rad]."""
 
 from __future__ import annotations
 
 import math
 
-from backend.interface import ShadowReport
+from app.scene.shadow import shadow_pose, shadow_report
 from backend.state import RoverState
 
-
-def shadow_report(state: RoverState) -> ShadowReport | None:
-    """The shadow simulation's report in a shadowed backend's status, or None."""
-    return state.backend_facts.shadow
+__all__ = ["has_shadow", "rover_reference", "shadow_divergence", "shadow_pose", "shadow_report", "wrap_angle"]
 
 
 def has_shadow(state: RoverState) -> bool:
     """True when the backend runs a shadow simulation (its report is in the state)."""
     return shadow_report(state) is not None
-
-
-def shadow_pose(state: RoverState) -> tuple[float, float, float, float, float, float] | None:
-    """The shadow simulation's base_link pose (x, y, z [m], roll, pitch, yaw [rad]), or None.
-
-    None without a shadow, before its first telemetry, and when a value is not finite
-    (backend.report reads the published pose).
-    """
-    report = shadow_report(state)
-    if report is None or report.pose is None:
-        return None
-    return report.pose.as_tuple()
 
 
 def rover_reference(state: RoverState) -> tuple[str, float, float, float]:

@@ -25,15 +25,18 @@ The shadow simulation (`serve --backend rover --shadow-sim`) reports its pose in
 status: state.backend_facts.shadow.pose, a Pose3D (x, y, z [m], roll, pitch, yaw [rad]) or None.
 
 Click-to-drive: a click on the ground sets the picked ICR (one for all tabs, like the rover);
-"Hold to drive about the picked ICR" drives about it. Each tab gets its own "Click-to-drive:"
-line in the viewer's folder, added when viser registers it; a click that misses the ground is
-told to that tab.
+the viewer's folder (app.gui.scene_panel, which may use this package; this package imports no
+GUI) drives about it while its button is held; a click that misses the ground is told to that tab.
 
-Modules: geometry (pure numpy: ground plane, click rays, the height-field mesh), lighting
-(the lights, no environment map, the rover's matte materials: why, in its docstring), traces
-(chunked polylines), joints (URDF joint frames in closed form), rover_scene (RoverScene, the
-nodes), panel (ScenePanel, the viewer's GUI folder and each tab's click-to-drive line), motion
-(MotionOverlay, the preview and predictive-display nodes), whatif (the what-if overlay). The ICR
+Modules: rover_scene (RoverScene, the thin composition of the parts below and the surface the
+runtime and the viewer's folder use), rover_model (the URDF and its joints; joints: the joint
+frames in closed form), ground (grid and height field), regions (the mode's admissible set),
+icr_markers (ICRs, axle lines, wheel arrows), traces (chunked polylines), shadow (the shadow
+simulation's ghost), picking (the picked ICR and driving about it), camera (tabs' cameras),
+sent (what a part last sent), geometry (pure numpy: ground plane, click rays, the height-field
+mesh), lighting (the lights, no environment map, the rover's matte materials: why, in its
+docstring), motion (MotionOverlay, the preview and predictive-display nodes), whatif (the
+what-if overlay). The ICR
 picture's geometry (polygon fills, fans, axle lines, wheel arrows, a mode's drawable pieces) and
 its look are description.drawing and description.style, which Foxglove's SceneUpdate
 (recording.scene) draws from too, so both viewers show the same picture.
@@ -42,17 +45,13 @@ its look are description.drawing and description.style, which Foxglove's SceneUp
 from description.drawing import annular_sector, axle_segments, region_parts, triangulate_polygon
 
 from .geometry import GroundFrame, heightfield_mesh, pick_icr, ray_plane_intersection, world_to_ground
-from .panel import PICK_READOUT_LABEL, ScenePanel, format_pick
 from .rover_scene import RoverScene
 
 __all__ = [
-    "PICK_READOUT_LABEL",
     "GroundFrame",
     "RoverScene",
-    "ScenePanel",
     "annular_sector",
     "axle_segments",
-    "format_pick",
     "heightfield_mesh",
     "pick_icr",
     "ray_plane_intersection",

@@ -1,5 +1,7 @@
 """The scene's traces: bounded polylines of the rover's path, in chunks viser can replace.
 
+RoverTraces draws three under /traces: the odometry, the ground truth and the shadow
+simulation's base_link track (on the ground below it), cleared on every `trace_epoch` change.
 Points are world-frame positions [m]. viser's line segments have no append, so a trace is a row
 of fixed-size chunks under one named frame: only the newest chunk is re-sent as it grows, full
 chunks are frozen, and the oldest are removed once the trace holds TRACE_MAX_POINTS.
@@ -9,11 +11,13 @@ from __future__ import annotations
 
 import collections
 import math
+from collections.abc import Mapping
 
 import numpy as np
 import viser
 
-from description.style import TRACE_THICKNESS
+from backend.state import RoverState
+from description.style import LIFT_TRACES, ODOMETRY_TRACE_COLOUR, SHADOW_COLOUR, TRACE_THICKNESS, TRUTH_TRACE_COLOUR
 
 #: Trace sampling: a new point once the rover moved this far [m]; chunk size and bound [points].
 TRACE_MIN_SPACING = 0.01
@@ -91,3 +95,47 @@ class Trace:
             self._live = None
         self._count = 0
         self.total_points = 0
+
+
+#: The traces RoverTraces draws, by kind, and their colours.
+TRACE_COLOURS = {"odometry": ODOMETRY_TRACE_COLOUR, "truth": TRUTH_TRACE_COLOUR, "shadow": SHADOW_COLOUR}
+
+
+class RoverTraces:
+    """The rover's traces under /traces/<kind>. base_height [m]: base_link above the ground, so
+    the truth and shadow tracks (base_link poses) are drawn on the ground below them."""
+
+    def __init__(self, scene: viser.SceneApi, base_height: float) -> None:
+        self._scene = scene
+        self._ground_lift = LIFT_TRACES - base_height
+        self._traces = {kind: Trace(scene, f"/traces/{kind}", colour) for kind, colour in TRACE_COLOURS.items()}
+        self._epoch: int | None = None
+
+    @property
+    def by_kind(self) -> Mapping[str, Trace]:
+        """The traces by kind ("odometry", "truth", "shadow")."""
+        return self._traces
+
+    def set_visible(self, kind: str, visible: bool) -> None:
+        """Show or hide one trace; kind is "odometry", "truth" or "shadow"."""
+        if kind not in self._traces:
+            raise ValueError(f"trace kind must be one of {sorted(self._traces)}, got {kind!r}")
+        self._traces[kind].root.visible = bool(visible)
+
+    def update(self, state: RoverState, shadow: tuple[float, ...] | None) -> None:
+        """Extend the traces with `state`'s poses and the shadow's base_link pose (x, y, z [m],
+        roll, pitch, yaw [rad]) or None; a new trace_epoch clears them first."""
+        if state.trace_epoch != self._epoch:
+            for trace in self._traces.values():
+                trace.clear()
+            self._epoch = state.trace_epoch
+        x, y, _yaw = state.odometry_pose
+        self._traces["odometry"].append(float(x), float(y), LIFT_TRACES)
+        if state.truth_pose is not None:
+            tx, ty, tz = state.truth_pose[:3]
+            self._traces["truth"].append(float(tx), float(ty), float(tz) + self._ground_lift)
+        if shadow is not None:
+            self._traces["shadow"].append(shadow[0], shadow[1], shadow[2] + self._ground_lift)
+
+    def remove(self) -> None:
+        self._scene.remove_by_name("/traces")

@@ -24,8 +24,10 @@ import zstandard
 
 import sim
 from control import ControlLoop
-from app.gui import PLOT_MAX_POINTS, RoverGui, format_status, format_wheels
-from app.scene import RoverScene, format_pick, rover_scene
+from app.gui import PLOT_MAX_POINTS, RoverGui, ScenePanel, format_pick, format_status, format_wheels
+from app.scene import RoverScene
+from app.scene import camera as camera_module
+from app.scene.rover_model import RoverModel
 from app.scene.rover_scene import POSE_TOLERANCE
 from control.config import ControlConfig
 from backend.state import Phase, RoverState, WheelState
@@ -121,6 +123,8 @@ class SceneMirror:
                 node["props"].update(message["updates"])
             elif kind == "SetPositionMessage":
                 node["position"] = tuple(message["position"])
+            elif kind == "SetOrientationMessage":
+                node["wxyz"] = tuple(message["wxyz"])
             elif kind == "SetSceneNodeVisibilityMessage":
                 node["visible"] = bool(message["visible"])
 
@@ -248,8 +252,11 @@ def port():
 
 @pytest.fixture
 def scene(server, port):
+    """The scene with the viewer's folder operating it, as the runtime builds them."""
     scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), port)
+    panel = ScenePanel.for_scene(server, scene)
     yield scene
+    panel.close()
     scene.close()
 
 
@@ -386,24 +393,25 @@ def test_axle_lines_meet_at_the_projected_icr(scene, client):
     client.poll(ends_at_icr, "the four axle lines ending at the ICR")
 
 
-def test_joint_frames_posed_in_closed_form_match_viser_urdf(scene):
+def test_joint_frames_posed_in_closed_form_match_viser_urdf(server):
     # Oracle: ViserUrdf.update_cfg, which solves the URDF tree through yourdfpy and trimesh.
+    model = RoverModel(server, urdf_path())
     rng = np.random.default_rng(7)
-    joints = len(scene.urdf.get_actuated_joint_names())
-    handles = scene.joints.handles
+    joints = len(model.urdf.get_actuated_joint_names())
+    handles = model.joints.handles
     assert len(handles) == joints  # every joint of the rover moves
     for _ in range(5):
         cfg = rng.uniform(-3.0, 3.0, size=joints)
-        assert scene.joints.update(cfg) == joints
+        assert model.joints.update(cfg) == joints
         ours = [(h.wxyz.copy(), h.position.copy()) for h in handles]
-        scene.urdf.update_cfg(cfg)
+        model.urdf.update_cfg(cfg)
         for (wxyz, position), handle in zip(ours, handles):
             assert abs(float(np.dot(wxyz, handle.wxyz))) == pytest.approx(1.0, abs=1e-9)  # q and -q agree
             assert np.allclose(position, handle.position, atol=1e-12)
     # Only the joints that moved are sent again.
-    assert scene.joints.update(cfg) == 0
+    assert model.joints.update(cfg) == 0
     cfg[3] += 0.1
-    assert scene.joints.update(cfg) == 1
+    assert model.joints.update(cfg) == 1
 
 
 def test_an_unchanged_state_is_not_sent_again(scene, client):
@@ -482,7 +490,7 @@ def test_traces_are_bounded(server, port, monkeypatch):
 
     monkeypatch.setattr(traces_module, "TRACE_CHUNK_POINTS", 10)
     monkeypatch.setattr(traces_module, "TRACE_MAX_POINTS", 40)
-    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), port, gui=False)
+    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), port)
     try:
         for i in range(500):
             scene.update(make_state(truth=(0.02 * i, 0.0, 0.285, 0.0, 0.0, 0.0)))
@@ -523,7 +531,7 @@ def test_without_truth_the_rover_follows_odometry(scene, client):
 
 def test_the_camera_follows_the_rover_keeping_its_view(server, scene, client, monkeypatch):
     clock = [1000.0]  # the follow is rate-limited on the scene module's clock: step it by hand
-    monkeypatch.setattr(rover_scene, "time", types.SimpleNamespace(monotonic=lambda: clock[0]))
+    monkeypatch.setattr(camera_module, "time", types.SimpleNamespace(monotonic=lambda: clock[0]))
     client.register(server)
     camera = next(iter(server.get_clients().values())).camera
     position, look_at = camera.position.copy(), camera.look_at.copy()
@@ -602,8 +610,13 @@ def test_a_heightfield_backend_gets_a_terrain_mesh_and_an_incline_a_tilted_grid(
     incline = {"terrain": {"kind": "incline", "slope_deg": 10.0, "heading_deg": 0.0}}
     scene.update(dataclasses.replace(state, backend={**state.backend, "details": incline}))
     client.poll(lambda m: "/ground/terrain" not in m.nodes, "the terrain mesh removed for the incline")
-    # The grid's x axis now rises 10 deg towards +x.
-    x_axis = vtf.SO3(np.asarray(scene.grid.wxyz)).as_matrix()[:, 0]
+    # The grid's x axis now rises 10 deg towards +x (as the tab has it).
+    def tilted(m) -> bool:
+        wxyz = m.nodes["/ground/grid"].get("wxyz")
+        return wxyz is not None and not np.allclose(wxyz, (1.0, 0.0, 0.0, 0.0))
+
+    client.poll(tilted, "the grid tilted")
+    x_axis = vtf.SO3(np.asarray(client.nodes["/ground/grid"]["wxyz"], dtype=float)).as_matrix()[:, 0]
     assert math.degrees(math.atan2(x_axis[2], x_axis[0])) == pytest.approx(10.0)
 
 

@@ -64,7 +64,8 @@ def test_the_ghost_appears_at_the_shadow_pose_only_with_a_shadow(scene, client):
     client.poll(ghost_placed, "the ghost at the shadow pose")
     ghost = client.nodes["/shadow/ghost"]
     assert ghost["type"] == "BoxMessage" and ghost["props"]["opacity"] < 1.0
-    assert scene.shadow_frame.wxyz == pytest.approx((math.cos(0.2), 0.0, 0.0, math.sin(0.2)))
+    # Placed in one atomic batch with its position.
+    assert tuple(client.nodes["/shadow"]["wxyz"]) == pytest.approx((math.cos(0.2), 0.0, 0.0, math.sin(0.2)))
     # The ghost's box stands on the ground below the shadow's base_link.
     assert ghost["props"]["dimensions"][2] == pytest.approx(scene.base_height)
     client.poll(lambda m: m.gui_by_label(SHADOW_TOGGLE)[1]["props"]["visible"], "the shadow toggle shown")
@@ -106,7 +107,7 @@ def test_the_shadow_trace_is_chunked_and_bounded(server, monkeypatch):
 
     monkeypatch.setattr(traces_module, "TRACE_CHUNK_POINTS", 10)
     monkeypatch.setattr(traces_module, "TRACE_MAX_POINTS", 40)
-    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), FakePort(), gui=False)
+    scene = RoverScene(server, RoverGeometry.archimede(), urdf_path(), FakePort())
     try:
         for i in range(300):
             scene.update(shadowed(make_state(), (0.02 * i, 0.0, BASE_Z, 0.0, 0.0, 0.0)))
@@ -134,9 +135,12 @@ def test_the_toggle_hides_the_shadow_trace_and_ghost(server, scene, client):
         lambda m: not m.nodes["/shadow"]["visible"] and not m.nodes["/traces/shadow"]["visible"],
         "the shadow trace and ghost hidden",
     )
-    # The next ticks keep them hidden; the other traces are untouched.
+    # The next ticks keep them hidden (the hidden trace grows on, in the same batch as the
+    # ghost's visibility); the other traces are untouched.
     scene.update(shadowed(make_state(), (0.6, 0.0, BASE_Z, 0.0, 0.0, 0.0)))
-    assert not scene.shadow_frame.visible and scene.traces["truth"].root.visible
+    client.poll(lambda m: len(chunk_points(m, "shadow")) and chunk_points(m, "shadow")[:, 0].max() == pytest.approx(0.6),
+                "the hidden shadow trace reaching the next pose")
+    assert not client.nodes["/shadow"]["visible"] and client.nodes["/traces/truth"]["visible"]
     client.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
     client.poll(lambda m: m.nodes["/shadow"]["visible"] and m.nodes["/traces/shadow"]["visible"], "shown again")
 

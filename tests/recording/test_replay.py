@@ -173,14 +173,14 @@ def test_replay_feeds_the_live_scene(recording):
     replay = Replay.open(path, clock=FakeClock())
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
-        scene = RoverScene(server, RoverGeometry.archimede("low_grousers"), urdf_path("low_grousers"), ReplayPort(replay), gui=False)
+        scene = RoverScene(server, RoverGeometry.archimede("low_grousers"), urdf_path("low_grousers"), ReplayPort(replay))
         checked = 0
         for t in (12.5, 13.0, 14.0, 13.2):
             replay.seek(t)
             state = replay.current_state()
             scene.update(state)
             if state.truth_pose is not None:
-                np.testing.assert_allclose(scene.rover_frame.position, state.truth_pose[:3], atol=1e-6)
+                np.testing.assert_allclose(server.scene.get_handle_by_name("/rover").position, state.truth_pose[:3], atol=1e-6)
                 checked += 1
         scene.close()
         # Without a truth pose in the replayed states the loop above would check nothing.
