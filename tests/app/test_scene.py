@@ -960,3 +960,29 @@ def test_wheel_at_its_limit_is_flagged():
 def test_bad_starting_limits_are_refused(server, port):
     with pytest.raises(ValueError, match="max_linear_speed"):
         RoverGui(server, port, RoverGeometry.archimede(), max_linear_speed=5.0)
+
+
+def test_the_speed_limit_sliders_end_at_the_api_maxima(server, port, monkeypatch):
+    """The sliders' maxima are control.config's API maxima, read where the panel is built (a
+    lower maximum there moves the slider's end and refuses a starting limit above it)."""
+    import app.gui.panel as panel_module
+    from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
+
+    mirror = SceneMirror(server.get_port())
+    try:
+        gui = RoverGui(server, port, RoverGeometry.archimede())
+        mirror.poll(lambda m: m.gui_by_label("Max yaw rate [rad/s]") is not None, "the limit sliders")
+        assert mirror.gui_by_label("Max speed [m/s]")[1]["props"]["max"] == pytest.approx(API_MAX_LINEAR_SPEED)
+        assert mirror.gui_by_label("Max yaw rate [rad/s]")[1]["props"]["max"] == pytest.approx(API_MAX_YAW_RATE)
+        gui.close()
+    finally:
+        mirror.close()
+    monkeypatch.setattr(panel_module, "API_MAX_LINEAR_SPEED", 0.5)
+    monkeypatch.setattr(panel_module, "API_MAX_YAW_RATE", 2.0)
+    gui = RoverGui(server, port, RoverGeometry.archimede(), max_linear_speed=0.4, max_yaw_rate=1.0)
+    try:
+        assert (gui.linear_slider.max, gui.yaw_slider.max) == (pytest.approx(0.5), pytest.approx(2.0))
+    finally:
+        gui.close()
+    with pytest.raises(ValueError, match="max_linear_speed must be within"):
+        RoverGui(server, port, RoverGeometry.archimede(), max_linear_speed=0.6)
