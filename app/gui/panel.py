@@ -24,6 +24,7 @@ import numpy as np
 import viser
 
 from app.port import ControlPort
+from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from backend.state import Phase, RoverState
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
 
@@ -38,10 +39,18 @@ PLOT_HZ = 2.0
 PLOT_MIN_STEP = 0.01
 #: Plot bound [points]; when full, every other point is dropped (the whole run stays visible).
 PLOT_MAX_POINTS = 2000
-#: Speed-limit slider ranges and steps [m/s], [rad/s].
-#: The control loop wants limits above zero, so the sliders start at one step.
-LINEAR_LIMIT_RANGE = (0.01, 1.0, 0.01)
-YAW_LIMIT_RANGE = (0.05, 3.0, 0.05)
+#: Speed-limit slider steps [m/s], [rad/s]. The control loop wants limits above zero, so the
+#: sliders start at one step; they end at the API's maxima (control.config, limit_ranges()).
+LINEAR_LIMIT_STEP = 0.01
+YAW_LIMIT_STEP = 0.05
+
+
+def limit_ranges() -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The (min, max, step) of the linear [m/s] and yaw-rate [rad/s] limit sliders."""
+    return (
+        (LINEAR_LIMIT_STEP, API_MAX_LINEAR_SPEED, LINEAR_LIMIT_STEP),
+        (YAW_LIMIT_STEP, API_MAX_YAW_RATE, YAW_LIMIT_STEP),
+    )
 
 
 def release_label(generation: int) -> str:
@@ -68,9 +77,10 @@ class RoverGui:
         max_yaw_rate: float = 1.0,
         order: float = 0.0,
     ) -> None:
+        linear_range, yaw_range = limit_ranges()
         for name, value, (lo, hi, _step) in (
-            ("max_linear_speed", max_linear_speed, LINEAR_LIMIT_RANGE),
-            ("max_yaw_rate", max_yaw_rate, YAW_LIMIT_RANGE),
+            ("max_linear_speed", max_linear_speed, linear_range),
+            ("max_yaw_rate", max_yaw_rate, yaw_range),
         ):
             if not (math.isfinite(value) and lo <= value <= hi):
                 raise ValueError(f"{name} must be within [{lo}, {hi}], got {value}")
@@ -113,11 +123,11 @@ class RoverGui:
             self.policy_dropdown = gui.add_dropdown(
                 "Projection", POLICIES, initial_value=POLICIES[0], hint="paper: nearest ICR, keep wz; twist: nearest twist"
             )
-            lo, hi, step = LINEAR_LIMIT_RANGE
+            lo, hi, step = linear_range
             self.linear_slider = gui.add_slider(
                 "Max speed [m/s]", min=lo, max=hi, step=step, initial_value=float(max_linear_speed)
             )
-            lo, hi, step = YAW_LIMIT_RANGE
+            lo, hi, step = yaw_range
             self.yaw_slider = gui.add_slider(
                 "Max yaw rate [rad/s]", min=lo, max=hi, step=step, initial_value=float(max_yaw_rate)
             )
