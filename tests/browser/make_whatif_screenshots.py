@@ -37,7 +37,7 @@ PHONE = {"width": 390, "height": 844}
 #: The edit shown: every range +-45 deg, a shorter wheelbase.
 EDITED_DEG = (-45.0, 45.0)
 EDITED_LX = 0.30
-#: The viewer's folders folded for the picture (app.gui.panel, app.scene.panel).
+#: The viewer's folders folded for the picture (app.gui.panel, app.gui.scene_panel).
 FOLD = ("Drive", "Status", "Pose", "Wheels", "Odometry error", "Scene and click-to-drive")
 #: Where and how far the mouse wheel zooms the 3-D view out [px], [wheel delta].
 ZOOM_AT = (300, 600)

@@ -336,7 +336,7 @@ def test_screenshot_of_the_page_shows_the_3d_scene_drawn(viewer_page, teleop_ser
     (tmp_path / "teleop.png").write_bytes(data)
 
 
-#: The picked ICR in the viewer's click-to-drive line (app.scene.format_pick), 3 decimals [m].
+#: The picked ICR in the viewer's click-to-drive line (app.gui.scene_panel.format_pick), 3 decimals [m].
 _PICKED = re.compile(r"picked ICR x ([+-]\d+\.\d+) m, y ([+-]\d+\.\d+) m")
 
 
