@@ -27,9 +27,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from . import relay
 from .api import errors, openapi
-from .api.routes import ROUTERS, analysis, calibration, estop, recordings, replay, teleop
+from .api.routes import ROUTERS, estop, teleop
 from .collector import Collector
 from .foxglove_live import FoxgloveBridge, bind_socket
 from .guard import HostOriginGuard
@@ -241,9 +240,7 @@ def create_app(
     app.add_exception_handler(RequestValidationError, errors.validation_error)
     app.add_exception_handler(StarletteHTTPException, errors.http_error)
 
-    routers = (*ROUTERS, recordings.router, analysis.router, calibration.router, calibration.soil_router, replay.router,
-               relay.router)
-    for router in routers:
+    for router in ROUTERS:
         app.include_router(router)
     _add_docs(app)
     page = frontend_dir()
@@ -253,7 +250,7 @@ def create_app(
         # Mounted last so every API route wins over a file of the same name.
         app.mount("/", HttpOnly(PageFiles(directory=page, html=True)), name="frontend")
     # Every HTTP route, for the 405s: the routers' own (their paths are whole) and the app's.
-    routes = [route for source in (*routers, app.router) for route in source.routes if isinstance(route, Route)]
+    routes = [route for source in (*ROUTERS, app.router) for route in source.routes if isinstance(route, Route)]
     app.add_middleware(AllowedMethods, routes=routes)
     any_origin = {("POST", estop.router.prefix)}  # stopping is always safe; its release is not exempt
     openapi.install(app, max_body=MAX_BODY, any_origin=any_origin)
