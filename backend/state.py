@@ -13,16 +13,22 @@ import functools
 from typing import Any
 
 from backend.report import StatusFacts, status_facts
+from kinematics.phases import PHASES
+
+# The drive cycle's phase names have their one home in kinematics.phases (the controller that
+# runs the cycle); unpacking them here fails at import if a phase is added there and not here.
+_IDLE, _DRIVE, _STOPPING, _RESTEER, _CONFIRM = PHASES
 
 
 class Phase(str, enum.Enum):
-    """Where the control loop is in the stop -> re-steer -> confirm -> drive cycle."""
+    """Where the control loop is in the stop -> re-steer -> confirm -> drive cycle: the
+    controller's phases (kinematics.phases.PHASES, which describes them) and the loop's own two."""
 
-    IDLE = "idle"  # no drive input; wheels stopped, steering held
-    DRIVE = "drive"  # wheels follow the solved command
-    STOPPING = "stopping"  # decelerating before a re-steer
-    RESTEER = "resteer"  # wheels stopped, steering moving to the new goals
-    CONFIRM = "confirm"  # steering reached its goals; confirming before driving
+    IDLE = _IDLE  # no drive input; wheels stopped, steering held
+    DRIVE = _DRIVE  # wheels follow the solved command
+    STOPPING = _STOPPING  # decelerating before a re-steer
+    RESTEER = _RESTEER  # wheels stopped, steering moving to the new goals
+    CONFIRM = _CONFIRM  # steering reached its goals; confirming before driving
     ESTOP = "estop"  # latched emergency stop
     FAULT = "fault"  # backend or link lost; stopped until it is healthy again
 

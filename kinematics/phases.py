@@ -62,7 +62,8 @@ from .transition import plan_transition
 
 #: Slack on the confirm timer, so a confirm_time that is a whole number of float ticks passes [s].
 CONFIRM_SLACK = 1e-9
-#: The phase names ControlOutput.phase and PhaseController.phase take.
+#: The phase names ControlOutput.phase and PhaseController.phase take: their one home
+#: (backend.state.Phase takes its values from here and adds the control loop's estop and fault).
 PHASES = ("idle", "drive", "stopping", "resteer", "confirm")
 
 _NO_ICR = np.full(2, np.nan)
