@@ -6,7 +6,7 @@ wheel order FL, FR, RL, RR, SI units, radians, counter-clockwise positive.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Union, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -119,7 +119,14 @@ class SolveIn(_In):
 
 
 # ------------------------------------------------------------------------------ WebSocket messages
-class DriveMsg(_In):
+class _TeleopIn(_In):
+    """A client -> server frame of WS /api/teleop, tagged by its `type` Literal. A watch-only
+    client (no token, when one is set) is refused the messages that need the token."""
+
+    needs_token: ClassVar[bool] = True
+
+
+class DriveMsg(_TeleopIn):
     """Sent at >= 10 Hz while a drive control is held; each holds for the watchdog period."""
 
     type: Literal["drive"]
@@ -128,43 +135,56 @@ class DriveMsg(_In):
     wz: WzIn
 
 
-class TakeControlMsg(_In):
+class TakeControlMsg(_TeleopIn):
     """Take the control lease (also renews it: the lease ends after its timeout of silence)."""
 
     type: Literal["take_control"]
 
 
-class ReleaseControlMsg(_In):
+class ReleaseControlMsg(_TeleopIn):
     type: Literal["release_control"]
+    needs_token: ClassVar[bool] = False  # giving the lease up is always allowed
 
 
-class ModeMsg(_In):
+class ModeMsg(_TeleopIn):
     type: Literal["mode"]
     mode: DriveModeName = Field(description="Drive mode name")
     policy: PolicyName | None = None
 
 
-class EStopMsg(_In):
+class EStopMsg(_TeleopIn):
     """Latch the e-stop (any client, no token needed)."""
 
     type: Literal["estop"]
+    needs_token: ClassVar[bool] = False
 
 
-class EStopReleaseMsg(_In):
+class EStopReleaseMsg(_TeleopIn):
     type: Literal["estop_release"]
     generation: int = Field(
         ge=0, description="Required: the estop_generation the operator saw; a press after it keeps the latch"
     )
 
 
-class ArmMsg(_In):
+class ArmMsg(_TeleopIn):
     type: Literal["arm"]
 
 
-TeleopMsg = Annotated[
-    Union[DriveMsg, TakeControlMsg, ReleaseControlMsg, ModeMsg, EStopMsg, EStopReleaseMsg, ArmMsg],
-    Field(discriminator="type"),
-]
+#: Every client -> server teleop message: the one list; the tags are the models' own `type`.
+TELEOP_MESSAGES: tuple[type[_TeleopIn], ...] = (
+    DriveMsg, TakeControlMsg, ReleaseControlMsg, ModeMsg, EStopMsg, EStopReleaseMsg, ArmMsg,
+)
+TeleopMsg = Annotated[Union[TELEOP_MESSAGES], Field(discriminator="type")]  # type: ignore[valid-type]
+
+
+def message_tag(model: type[_TeleopIn]) -> str:
+    """The `type` tag a teleop message model takes (its one-value Literal)."""
+    (tag,) = get_args(model.model_fields["type"].annotation)
+    return tag
+
+
+#: The teleop message tags, in TELEOP_MESSAGES' order (for the refusal of an unknown one).
+TELEOP_TYPES = tuple(message_tag(model) for model in TELEOP_MESSAGES)
 
 
 # ----------------------------------------------------------------------------------------- outputs

@@ -36,7 +36,18 @@ from pydantic import TypeAdapter, ValidationError
 from starlette.websockets import WebSocketDisconnect
 
 from app.api.deps import bearer, token_problem
-from app.api.models import MAX_TELEOP_FRAME, DriveMsg, EStopReleaseMsg, ModeMsg, TeleopMsg
+from app.api.models import (
+    MAX_TELEOP_FRAME,
+    TELEOP_TYPES,
+    ArmMsg,
+    DriveMsg,
+    EStopMsg,
+    EStopReleaseMsg,
+    ModeMsg,
+    ReleaseControlMsg,
+    TakeControlMsg,
+    TeleopMsg,
+)
 from control import ControlLoop, EStopLatched
 from app.hub import ClientOverflow, TeleopClient
 from control.lease import LeaseError
@@ -47,8 +58,6 @@ log = logging.getLogger(__name__)
 router = APIRouter(prefix="/api", tags=["teleop"])
 
 _MESSAGES = TypeAdapter(TeleopMsg)
-_TYPES = ("drive", "take_control", "release_control", "mode", "estop", "estop_release", "arm")
-_NEEDS_TOKEN = frozenset({"drive", "take_control", "mode", "estop_release", "arm"})
 
 
 def describe(error: ValidationError) -> str:
@@ -59,10 +68,10 @@ def describe(error: ValidationError) -> str:
         if kind == "json_invalid":
             return f"malformed JSON: {item['msg']}; send one JSON object per frame"
         if kind == "union_tag_not_found":
-            return f"missing 'type'; expected one of {', '.join(_TYPES)}"
+            return f"missing 'type'; expected one of {', '.join(TELEOP_TYPES)}"
         if kind == "union_tag_invalid":
             got = item.get("ctx", {}).get("tag", "?")
-            return f"unknown message type {got!r}; expected one of {', '.join(_TYPES)}"
+            return f"unknown message type {got!r}; expected one of {', '.join(TELEOP_TYPES)}"
         if kind == "dict_type" and not loc:
             return "a frame must be a JSON object with a 'type'"
         field = ".".join(loc[1:]) or "frame"
@@ -83,29 +92,28 @@ async def handle(client: TeleopClient, text: str, control: ControlLoop) -> str |
         message = _MESSAGES.validate_json(text)
     except ValidationError as error:
         return describe(error)
-    kind = message.type
-    if kind in _NEEDS_TOKEN and not client.can_drive:
-        return f"{kind} needs the token: reconnect with ?token=<token>"
+    if message.needs_token and not client.can_drive:
+        return f"{message.type} needs the token: reconnect with ?token=<token>"
     try:
         if isinstance(message, DriveMsg):
             if not client.controlling:
                 return "send take_control before drive"
             control.drive((message.vx, message.vy, message.wz), client.id)
-        elif kind == "take_control":
+        elif isinstance(message, TakeControlMsg):
             control.take_control(client.id)
             client.controlling = True
-        elif kind == "release_control":
+        elif isinstance(message, ReleaseControlMsg):
             client.controlling = False
             control.release_control(client.id)
         elif isinstance(message, ModeMsg):
             control.set_mode(message.mode, source=client.id)
             if message.policy is not None:
                 control.set_policy(message.policy, source=client.id)
-        elif kind == "estop":
+        elif isinstance(message, EStopMsg):
             control.estop(client.id)
         elif isinstance(message, EStopReleaseMsg):
             await asyncio.to_thread(control.release_estop, client.id, message.generation)
-        elif kind == "arm":
+        elif isinstance(message, ArmMsg):
             await asyncio.to_thread(control.arm, client.id)
     except LeaseError as error:
         client.controlling = False
