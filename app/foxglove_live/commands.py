@@ -6,10 +6,11 @@ Each connection gets a CommandSession. The relay hands it the client's `advertis
 SDK server, which has no client publishing: everything that can move the rover is decided here,
 on the server, never by the client:
 
-- the token: a connection without it (when one is set) may watch, not advertise or publish;
-- the lease: a Twist is ControlLoop.drive(), which takes a free lease or refuses while another
-  client holds it (as POST /api/command); any frame from the holder counts against the lease's
-  silence timeout; closing the connection releases it;
+- the token, keep-alive and lease rules of every driving client (app.api.driving_client): a
+  connection without the token (when one is set) may watch, not advertise or publish; any frame
+  counts against the lease's silence timeout; closing the connection releases it. A Twist is
+  ControlLoop.drive(), which takes a free lease or refuses while another client holds it (as
+  POST /api/command);
 - the watchdog: a Twist holds for the watchdog period (settings.control.watchdog_s) and no
   longer; the client cannot ask for more, so a client that stops publishing stops the rover;
 - the e-stop and arming: ControlLoop.drive refuses while the e-stop is latched, and the loop's
@@ -29,6 +30,7 @@ import math
 import struct
 from collections.abc import Callable
 
+from app.api.driving_client import DrivingClient
 from control import ControlLoop, EStopLatched
 from control.lease import LeaseError
 from recording.cdr import decode_twist
@@ -82,23 +84,21 @@ def twist_from_cdr(payload: bytes) -> tuple[float, float, float]:
 _DECODERS = {"json": twist_from_json, "cdr": twist_from_cdr}
 
 
-class CommandSession:
+class CommandSession(DrivingClient):
     """One Foxglove connection's command channels. `source` names it in the lease ("foxglove:N");
     `can_drive` says whether it presented the token (or none is needed); `reply(level, text)`
     sends the client a status message. Runs on the relay's event loop; ControlLoop's methods
     used here only take short locks."""
 
     def __init__(self, control: ControlLoop, source: str, can_drive: bool, reply: Callable[[int, str], None]) -> None:
-        self.control = control
-        self.source = source
-        self.can_drive = can_drive
+        super().__init__(control, source, can_drive)
         self._reply = reply
         self._channels: dict[int, str] = {}  # client channel id -> message encoding
         self._last_problem: str | None = None
 
     def advertise(self, message: dict) -> None:
         """A client `advertise`: keep its command channels, refuse the others by name."""
-        self._keepalive()
+        self.heard()
         channels = message.get("channels")
         if not isinstance(channels, list):
             self._refuse("advertise needs a list of channels")
@@ -111,14 +111,14 @@ class CommandSession:
                 self._refuse(problem)
 
     def unadvertise(self, message: dict) -> None:
-        self._keepalive()
+        self.heard()
         ids = message.get("channelIds")
         for channel_id in ids if isinstance(ids, list) else ():
             self._channels.pop(channel_id, None)
 
     def publish(self, frame: bytes) -> None:
         """A binary client frame: opcode 0x01, u32 channel id, payload -> a drive request."""
-        self._keepalive()
+        self.heard()
         if len(frame) < _HEADER.size or frame[0] != CLIENT_MESSAGE_DATA:
             self._refuse(f"binary opcode {frame[0] if frame else None!r} is not supported; publish with opcode 1")
             return
@@ -137,10 +137,6 @@ class CommandSession:
         else:
             self._last_problem = None
 
-    def close(self) -> None:
-        """The connection is gone: give the lease up (the rover decelerates)."""
-        self.control.release_control(self.source)
-
     def _channel_problem(self, channel: object) -> str | None:
         if not isinstance(channel, dict) or not isinstance(channel.get("id"), int) or isinstance(channel.get("id"), bool):
             return "each advertised channel needs an integer id, a topic, an encoding and a schemaName"
@@ -154,9 +150,6 @@ class CommandSession:
         if channel.get("encoding") not in ENCODINGS:
             return f"{COMMAND_TOPIC} takes encoding json or cdr, not {channel.get('encoding')!r}"
         return None
-
-    def _keepalive(self) -> None:
-        self.control.keepalive(self.source)  # even a refused frame from the holder is not silence
 
     def _refuse(self, problem: str) -> None:
         if problem != self._last_problem:

@@ -34,9 +34,9 @@ from starlette.types import Receive, Scope, Send
 from starlette.websockets import WebSocket, WebSocketDisconnect
 from websockets.asyncio.client import connect
 
-from app.api.deps import bearer, token_problem
-from control import ControlLoop
+from app.api.driving_client import admit
 from app.settings import Settings
+from control import ControlLoop
 
 from .commands import ENCODINGS, STATUS_ERROR, STATUS_WARNING, CommandSession
 
@@ -80,8 +80,7 @@ class FoxgloveRelay:
         if chosen is None:
             await websocket.close(code=1002, reason=f"offer the subprotocol {SUBPROTOCOLS[0]}")
             return
-        provided = bearer(websocket.headers.get("authorization")) or websocket.query_params.get("token")
-        problem = token_problem(self.settings, provided)
+        admission = admit(self.settings, websocket)
         try:
             upstream = await connect(
                 f"ws://127.0.0.1:{self.upstream_port}/",
@@ -97,9 +96,9 @@ class FoxgloveRelay:
             return
         await websocket.accept(subprotocol=chosen)
         sender = _Sender(websocket)
-        session = CommandSession(self.control, f"foxglove:{next(self._ids)}", problem is None, sender.status)
-        if provided and problem is not None:
-            sender.status(STATUS_WARNING, f"{problem[1]}: connected to watch only")
+        session = CommandSession(self.control, f"foxglove:{next(self._ids)}", admission.can_drive, sender.status)
+        if admission.notice is not None:
+            sender.status(STATUS_WARNING, admission.notice)
         try:
             async with upstream:
                 await _pump(websocket, upstream, session, sender)

@@ -35,7 +35,7 @@ from fastapi import APIRouter, WebSocket
 from pydantic import TypeAdapter, ValidationError
 from starlette.websockets import WebSocketDisconnect
 
-from app.api.deps import bearer, token_problem
+from app.api.driving_client import DrivingClient, admit
 from app.api.models import (
     MAX_TELEOP_FRAME,
     TELEOP_TYPES,
@@ -48,10 +48,10 @@ from app.api.models import (
     TakeControlMsg,
     TeleopMsg,
 )
-from control import ControlLoop, EStopLatched
 from app.hub import ClientOverflow, TeleopClient
-from control.lease import LeaseError
 from backend.interface import ArmRefused
+from control import EStopLatched
+from control.lease import LeaseError
 
 log = logging.getLogger(__name__)
 
@@ -81,11 +81,11 @@ def describe(error: ValidationError) -> str:
     return f"invalid {tag!r} message: " + "; ".join(parts)
 
 
-async def handle(client: TeleopClient, text: str, control: ControlLoop) -> str | None:
+async def handle(client: TeleopClient, driver: DrivingClient, text: str) -> str | None:
     """Apply one text frame; the error message to send back, or None. Release and arm wait for
     the control loop to apply them, so they run in a worker thread, off the event loop."""
-    if client.controlling:
-        control.keepalive(client.id)  # even a refused frame is not silence
+    driver.heard()
+    control = driver.control
     if len(text.encode()) > MAX_TELEOP_FRAME:
         return f"frame too large: {len(text.encode())} bytes > {MAX_TELEOP_FRAME}"
     try:
@@ -133,10 +133,10 @@ async def _send_loop(websocket: WebSocket, client: TeleopClient) -> None:
 async def teleop(websocket: WebSocket) -> None:
     app = websocket.app
     settings, control, hub = app.state.settings, app.state.runtime.control, app.state.hub
-    provided = bearer(websocket.headers.get("authorization")) or websocket.query_params.get("token")
-    problem = token_problem(settings, provided)
+    admission = admit(settings, websocket)
     await websocket.accept()
-    client = hub.connect(can_drive=problem is None)
+    client = hub.connect(can_drive=admission.can_drive)
+    driver = DrivingClient(control, client.id, client.can_drive)
     client.push(
         {
             "type": "hello",
@@ -149,8 +149,8 @@ async def teleop(websocket: WebSocket) -> None:
             "max_frame_bytes": MAX_TELEOP_FRAME,
         }
     )
-    if provided and problem is not None:
-        client.error(f"{problem[1]}: connected as a viewer (watch only)")
+    if admission.notice is not None:
+        client.error(admission.notice)
     sender = asyncio.create_task(_send_loop(websocket, client))
     try:
         while True:
@@ -160,7 +160,7 @@ async def teleop(websocket: WebSocket) -> None:
             if message.get("text") is None:
                 client.error("binary frames are not accepted; send JSON text")
                 continue
-            reply = await handle(client, message["text"], control)
+            reply = await handle(client, driver, message["text"])
             if reply is not None:
                 client.error(reply)
     except ClientOverflow as error:
@@ -171,7 +171,7 @@ async def teleop(websocket: WebSocket) -> None:
         pass
     finally:
         hub.disconnect(client)
-        control.release_control(client.id)
+        driver.close()
         sender.cancel()
         with contextlib.suppress(asyncio.CancelledError, Exception):
             await sender
