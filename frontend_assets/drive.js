@@ -1,6 +1,7 @@
-// The drive panel, the mode buttons and the safety buttons. The send loop runs at SEND_HZ:
-// drive frames go out only while a control is held, one zero frame follows every release, and
-// holding asks for the lease first. The speed slider is a share of the server's limits; with no
+// The drive panel, the mode buttons and the safety buttons. The send loop runs every
+// sendPeriodMs(watchdog), the watchdog being the one the server's hello names: drive frames go
+// out only while a control is held, one zero frame follows every release, and holding asks for
+// the lease first. The speed slider is a share of the server's limits; with no
 // facts from the server (facts.js) there are no mode buttons and nothing is sent.
 
 import { app, render, onRender } from "./state.js";
@@ -11,7 +12,15 @@ import { input, readAxes, clearInput } from "./input.js";
 import { renderConnection } from "./status.js";
 import { sidewaysKeysTurn } from "./keys.js";
 
-const SEND_HZ = 20;
+// Frames per watchdog period: two can be lost before the server's watchdog stops the rover.
+const FRAMES_PER_WATCHDOG = 3;
+// The send period's range [ms]: no faster than 50 Hz (a flood buys nothing), no slower than
+// 20 Hz (the hold must feel immediate whatever the watchdog). With the default 0.3 s watchdog
+// the page sends at 20 Hz; a watchdog under 0.15 s makes it send faster.
+const MIN_SEND_PERIOD_MS = 20;
+const MAX_SEND_PERIOD_MS = 50;
+// Until the hello names the server's watchdog, the send period of its default (0.3 s).
+const DEFAULT_WATCHDOG_S = 0.3;
 const TAKE_RETRY_MS = 500;       // while held without the lease, ask for it this often
 const LEASE_RENEW_MAX_S = 0.3;   // "Take control" renews the lease at least this often [s]
 const NO_COMMAND = { held: false, source: "", vx: 0, vy: 0, wz: 0 };
@@ -184,8 +193,26 @@ export function wireDrive() {
   });
   ui.speed.addEventListener("input", renderLimits);
   onRender(renderModes);
+  onRender(startDriveLoop);  // a hello may have named another watchdog
   buildModeButtons();
   renderLimits();
 }
 
-export function startDriveLoop() { setInterval(tick, 1000 / SEND_HZ); }
+// The send loop's period [ms] for a watchdog of watchdogS [s].
+export function sendPeriodMs(watchdogS) {
+  const period = (1000 * watchdogS) / FRAMES_PER_WATCHDOG;
+  return Math.min(MAX_SEND_PERIOD_MS, Math.max(MIN_SEND_PERIOD_MS, period));
+}
+
+let loop = null;
+
+// (Re)start the send loop at the period for the watchdog the server named (app.watchdog, from
+// its hello; the default until then). Runs again after each hello: a reconnect may reach a
+// server with another watchdog.
+export function startDriveLoop() {
+  const period = sendPeriodMs(app.watchdog ?? DEFAULT_WATCHDOG_S);
+  if (loop !== null && period === app.sendPeriodMs) return;
+  if (loop !== null) clearInterval(loop);
+  app.sendPeriodMs = period;
+  loop = setInterval(tick, period);
+}

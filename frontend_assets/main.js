@@ -2,8 +2,8 @@
 // joysticks) over one WebSocket (WS /api/teleop), and the rover's state stated plainly. Plain ES
 // modules, no build step; this one only wires the others together.
 //
-// Safety rules the page keeps: drive messages go out only while a control is held (20 Hz), one
-// zero drive follows every release; releasing, a window blur, a hidden tab or a lost socket all
+// Safety rules the page keeps: drive messages go out only while a control is held (three per
+// server watchdog or 20 Hz, whichever is faster), one zero drive follows every release; releasing, a window blur, a hidden tab or a lost socket all
 // stop; the gamepad drives only while its dead-man button (RB, index 5) is held; nothing drives
 // before the server's drive modes and limits (GET /api/info) are known. The server adds its own
 // watchdog, so a page that dies simply stops sending and the rover stops.

@@ -14,8 +14,8 @@ function authHeaders() { return token ? { Authorization: "Bearer " + token } : {
 
 // The 3-D view goes in a cross-site iframe when the page is on loopback (127.0.0.1 <-> localhost,
 // the same server): the browser then renders it in its own process, so heavy WebGL (software
-// rendering can take seconds per frame) cannot stall this page's input handling and its 20 Hz
-// send loop. With a token it stays same-origin: the viewer's token cookie is SameSite=strict.
+// rendering can take seconds per frame) cannot stall this page's input handling and its send
+// loop. With a token it stays same-origin: the viewer's token cookie is SameSite=strict.
 // ?viser=same-origin forces same-origin.
 export function viserUrl(path) {
   if (token) return path + "?token=" + encodeURIComponent(token);
@@ -93,6 +93,7 @@ function onMessage(text) {
     app.me = message.client_id || null;
     app.canDrive = message.can_drive !== false;
     if (message.lease_timeout_s) app.leaseTimeout = message.lease_timeout_s;
+    if (message.watchdog_s > 0) app.watchdog = message.watchdog_s;  // the send loop follows it
     if (!app.canDrive) log("Watch only: this page has no valid token (open it with ?token=…). E-STOP still works.", "warn");
     queueRender();
   }

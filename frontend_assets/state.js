@@ -23,6 +23,8 @@ export const app = {
   facts: null,
   factsError: "",            // why the last read of the facts failed ("" if it did not)
   leaseTimeout: null,        // [s], from the socket's hello or the facts
+  watchdog: null,            // the server's drive watchdog [s], from the socket's hello
+  sendPeriodMs: null,        // the drive loop's period (drive.js sendPeriodMs of the watchdog)
   pendingMode: null,
   driving: false,
   driveSource: "",

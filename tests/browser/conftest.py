@@ -32,6 +32,9 @@ DEADLINE = 30.0
 #: it wait_state would ask /api/state back to back and take CPU from the server and the browser.
 POLL_S = 0.02
 _URL_LINE = re.compile(r"Archimede teleop: (http://127\.0\.0\.1:\d+/)")
+#: The checkout under test: the server runs its code even from another directory (without it,
+#: a venv installed editable from another checkout would serve that checkout's page and API).
+CHECKOUT = Path(__file__).resolve().parents[2]
 
 
 class TeleopServer:
@@ -58,6 +61,7 @@ class TeleopServer:
 def start_server(workdir: Path, *extra: str) -> TeleopServer:
     """Start `archimede serve --port 0` in workdir and wait until it answers /api/health."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("ARCHIMEDE_")}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, (str(CHECKOUT), env.get("PYTHONPATH"))))
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--port", "0", *extra],
         cwd=workdir,
