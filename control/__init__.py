@@ -20,20 +20,12 @@ time.monotonic() [s] unless named otherwise.
 
 from backend.interface import ArmRefused
 
-from .diagnostics import DIAGNOSTIC_WINDOW
-from .estimator import ENCODER_JUMP_SLACK, RESET_SETTLE, TRACE_MIN_STEP
 from .inputs import MAX_DRIVE_DURATION, UnreachableMode, twist_from_icr
 from .loop import ControlLoop
-from .mailbox import REQUEST_DEADLINE  # a copy: the mailbox reads control.mailbox.REQUEST_DEADLINE
 from .safety import EStopLatched, UnknownEStop
 
 __all__ = [
-    "DIAGNOSTIC_WINDOW",
-    "ENCODER_JUMP_SLACK",
     "MAX_DRIVE_DURATION",
-    "REQUEST_DEADLINE",
-    "RESET_SETTLE",
-    "TRACE_MIN_STEP",
     "ArmRefused",
     "ControlLoop",
     "EStopLatched",

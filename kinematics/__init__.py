@@ -7,16 +7,15 @@ is the rolling direction (cos, sin) from +x, CCW positive; wheel speed omega_i [
 rolls along delta_i. Pure numpy (and shapely for the polygons); no I/O, no threads.
 """
 
-from .geometry import RoverGeometry, archimede_steer_limits, default_geometry
-from .modes import DRIVE_MODES, MODE_BY_ROS_NAME, DriveMode, Region, check_mode, get_mode
-from .odometry import Odometry, OdometryStep, forward, integrate_se2
-from .phases import ControlOutput, ControllerConfig, PhaseController
+from .geometry import RoverGeometry
+from .modes import DRIVE_MODES, MODE_BY_ROS_NAME, Region, check_mode
+from .odometry import Odometry, forward, integrate_se2
+from .phases import ControllerConfig, ControlOutput, PhaseController
 from .projection import POLICIES, check_policy
-from .regions import RegionPolygon, Regions, regions
-from .sets import translation_intervals
-from .solve import Solution, admissible, icr_of, solve
+from .regions import Regions, regions
+from .solve import Solution, admissible, solve
+from .transition import plan_transition
 from .turning import min_turn_radii, min_turn_radius, unreachable_mode_problem
-from .transition import STEER_JUMP_THRESHOLD, TransitionPlan, plan_transition, regions_joined
 
 __all__ = [
     "ControlOutput",
@@ -24,32 +23,21 @@ __all__ = [
     "DRIVE_MODES",
     "MODE_BY_ROS_NAME",
     "POLICIES",
-    "STEER_JUMP_THRESHOLD",
-    "DriveMode",
     "Odometry",
     "PhaseController",
-    "OdometryStep",
     "Region",
-    "RegionPolygon",
     "Regions",
     "RoverGeometry",
     "Solution",
-    "TransitionPlan",
     "admissible",
-    "archimede_steer_limits",
     "check_mode",
     "check_policy",
-    "default_geometry",
     "forward",
-    "get_mode",
-    "icr_of",
     "min_turn_radii",
     "min_turn_radius",
     "unreachable_mode_problem",
     "integrate_se2",
     "plan_transition",
     "regions",
-    "regions_joined",
     "solve",
-    "translation_intervals",
 ]

@@ -19,26 +19,28 @@ Imports kinematics, backend and description only (and the Foxglove SDK's message
 
 from __future__ import annotations
 
-from .catalogue import MCAP_MAGIC, NAME_PATTERN, RecordingInfo, list_recordings, recording_info, recording_path
+from .catalogue import (
+    MCAP_MAGIC,
+    NAME_PATTERN,
+    RecordingInfo,
+    list_recordings,
+    recording_path,
+)
 from .errors import RecordingError
 from .reader import RecordingData, read_recording
-from .schemas import FORMAT, PROJECT_CHANNELS, STANDARD_CHANNELS, STATE_TOPICS, ros2_msgdef
+from .schemas import PROJECT_CHANNELS, STANDARD_CHANNELS
 from .writer import SessionRecorder
 
 __all__ = [
-    "FORMAT",
     "MCAP_MAGIC",
     "NAME_PATTERN",
     "PROJECT_CHANNELS",
     "STANDARD_CHANNELS",
-    "STATE_TOPICS",
     "RecordingData",
     "RecordingError",
     "RecordingInfo",
     "SessionRecorder",
     "list_recordings",
     "read_recording",
-    "recording_info",
     "recording_path",
-    "ros2_msgdef",
 ]

@@ -94,8 +94,6 @@ SAME_POINT = 1e-6
 #: Points of an ICR marker's ring on the ground.
 RING_POINTS = 24
 
-ENTITY_IDS = ("regions", "icr", "axles", "wheel_velocity")
-
 
 def robot_description(geometry: RoverGeometry) -> bytes:
     """The /robot_description message: the URDF of `geometry` (description.robot) as CDR."""

@@ -20,6 +20,5 @@ own joint names, order and signs are converted in rover_link.config / messages a
 
 from rover_link.backend import ArmRefused, RoverLinkBackend
 from rover_link.config import EXAMPLE_CONFIG_PATH, RoverLinkConfig, load_config
-from rover_link.state import LinkEvent
 
-__all__ = ["ArmRefused", "EXAMPLE_CONFIG_PATH", "LinkEvent", "RoverLinkBackend", "RoverLinkConfig", "load_config"]
+__all__ = ["ArmRefused", "EXAMPLE_CONFIG_PATH", "RoverLinkBackend", "RoverLinkConfig", "load_config"]
