@@ -35,20 +35,29 @@ from fastapi import APIRouter, WebSocket
 from pydantic import TypeAdapter, ValidationError
 from starlette.websockets import WebSocketDisconnect
 
-from app.api.deps import bearer, token_problem
-from app.api.models import MAX_TELEOP_FRAME, DriveMsg, EStopReleaseMsg, ModeMsg, TeleopMsg
-from control import ControlLoop, EStopLatched
+from app.api.driving_client import DrivingClient, admit
+from app.api.models import (
+    MAX_TELEOP_FRAME,
+    TELEOP_TYPES,
+    ArmMsg,
+    DriveMsg,
+    EStopMsg,
+    EStopReleaseMsg,
+    ModeMsg,
+    ReleaseControlMsg,
+    TakeControlMsg,
+    TeleopMsg,
+)
 from app.hub import ClientOverflow, TeleopClient
-from control.lease import LeaseError
 from backend.interface import ArmRefused
+from control import EStopLatched
+from control.lease import LeaseError
 
 log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/api", tags=["teleop"])
 
 _MESSAGES = TypeAdapter(TeleopMsg)
-_TYPES = ("drive", "take_control", "release_control", "mode", "estop", "estop_release", "arm")
-_NEEDS_TOKEN = frozenset({"drive", "take_control", "mode", "estop_release", "arm"})
 
 
 def describe(error: ValidationError) -> str:
@@ -59,10 +68,10 @@ def describe(error: ValidationError) -> str:
         if kind == "json_invalid":
             return f"malformed JSON: {item['msg']}; send one JSON object per frame"
         if kind == "union_tag_not_found":
-            return f"missing 'type'; expected one of {', '.join(_TYPES)}"
+            return f"missing 'type'; expected one of {', '.join(TELEOP_TYPES)}"
         if kind == "union_tag_invalid":
             got = item.get("ctx", {}).get("tag", "?")
-            return f"unknown message type {got!r}; expected one of {', '.join(_TYPES)}"
+            return f"unknown message type {got!r}; expected one of {', '.join(TELEOP_TYPES)}"
         if kind == "dict_type" and not loc:
             return "a frame must be a JSON object with a 'type'"
         field = ".".join(loc[1:]) or "frame"
@@ -72,40 +81,39 @@ def describe(error: ValidationError) -> str:
     return f"invalid {tag!r} message: " + "; ".join(parts)
 
 
-async def handle(client: TeleopClient, text: str, control: ControlLoop) -> str | None:
+async def handle(client: TeleopClient, driver: DrivingClient, text: str) -> str | None:
     """Apply one text frame; the error message to send back, or None. Release and arm wait for
     the control loop to apply them, so they run in a worker thread, off the event loop."""
-    if client.controlling:
-        control.keepalive(client.id)  # even a refused frame is not silence
+    driver.heard()
+    control = driver.control
     if len(text.encode()) > MAX_TELEOP_FRAME:
         return f"frame too large: {len(text.encode())} bytes > {MAX_TELEOP_FRAME}"
     try:
         message = _MESSAGES.validate_json(text)
     except ValidationError as error:
         return describe(error)
-    kind = message.type
-    if kind in _NEEDS_TOKEN and not client.can_drive:
-        return f"{kind} needs the token: reconnect with ?token=<token>"
+    if message.needs_token and not client.can_drive:
+        return f"{message.type} needs the token: reconnect with ?token=<token>"
     try:
         if isinstance(message, DriveMsg):
             if not client.controlling:
                 return "send take_control before drive"
             control.drive((message.vx, message.vy, message.wz), client.id)
-        elif kind == "take_control":
+        elif isinstance(message, TakeControlMsg):
             control.take_control(client.id)
             client.controlling = True
-        elif kind == "release_control":
+        elif isinstance(message, ReleaseControlMsg):
             client.controlling = False
             control.release_control(client.id)
         elif isinstance(message, ModeMsg):
             control.set_mode(message.mode, source=client.id)
             if message.policy is not None:
                 control.set_policy(message.policy, source=client.id)
-        elif kind == "estop":
+        elif isinstance(message, EStopMsg):
             control.estop(client.id)
         elif isinstance(message, EStopReleaseMsg):
             await asyncio.to_thread(control.release_estop, client.id, message.generation)
-        elif kind == "arm":
+        elif isinstance(message, ArmMsg):
             await asyncio.to_thread(control.arm, client.id)
     except LeaseError as error:
         client.controlling = False
@@ -125,10 +133,10 @@ async def _send_loop(websocket: WebSocket, client: TeleopClient) -> None:
 async def teleop(websocket: WebSocket) -> None:
     app = websocket.app
     settings, control, hub = app.state.settings, app.state.runtime.control, app.state.hub
-    provided = bearer(websocket.headers.get("authorization")) or websocket.query_params.get("token")
-    problem = token_problem(settings, provided)
+    admission = admit(settings, websocket)
     await websocket.accept()
-    client = hub.connect(can_drive=problem is None)
+    client = hub.connect(can_drive=admission.can_drive)
+    driver = DrivingClient(control, client.id, client.can_drive)
     client.push(
         {
             "type": "hello",
@@ -141,8 +149,8 @@ async def teleop(websocket: WebSocket) -> None:
             "max_frame_bytes": MAX_TELEOP_FRAME,
         }
     )
-    if provided and problem is not None:
-        client.error(f"{problem[1]}: connected as a viewer (watch only)")
+    if admission.notice is not None:
+        client.error(admission.notice)
     sender = asyncio.create_task(_send_loop(websocket, client))
     try:
         while True:
@@ -152,7 +160,7 @@ async def teleop(websocket: WebSocket) -> None:
             if message.get("text") is None:
                 client.error("binary frames are not accepted; send JSON text")
                 continue
-            reply = await handle(client, message["text"], control)
+            reply = await handle(client, driver, message["text"])
             if reply is not None:
                 client.error(reply)
     except ClientOverflow as error:
@@ -163,7 +171,7 @@ async def teleop(websocket: WebSocket) -> None:
         pass
     finally:
         hub.disconnect(client)
-        control.release_control(client.id)
+        driver.close()
         sender.cancel()
         with contextlib.suppress(asyncio.CancelledError, Exception):
             await sender
