@@ -205,8 +205,14 @@ def test_an_estop_reaches_the_rover_after_what_was_in_flight_and_stops_it(lockst
     assert lockstep.loop.snapshot().phase.value == "estop"
 
 
+#: The live test checks the prediction's lead, not the loop's watchdogs: a drive input, a lease
+#: and telemetry may go this long unrefreshed on a busy machine without the loop decelerating,
+#: so a stalled test process cannot break the steady motion the lead is measured on.
+PATIENT_LOOP = {"ARCHIMEDE_WATCHDOG_S": "1.0", "ARCHIMEDE_TELEMETRY_TIMEOUT_S": "3.0", "ARCHIMEDE_LEASE_TIMEOUT_S": "5.0"}
+
+
 def test_serve_with_a_link_delay_predicts_ahead_of_the_delayed_rover(launch, teleop_factory):
-    server = launch("--link-delay", "0.5")
+    server = launch("--link-delay", "0.5", env=PATIENT_LOOP)
     try:
         state = server.wait_state(lambda s: s["phase"] == "idle" and s["truth_pose"] is not None)
         assert state["link_delay"] == 0.5 and state["backend"]["details"]["link_delay_s"] == 0.5

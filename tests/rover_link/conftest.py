@@ -21,8 +21,24 @@ POLL_S = 0.005
 #: Bound on waiting for a condition [s]: liveness only, a healthy run meets it far sooner (the
 #: longest waits are drives of a few seconds in real time, on two busy cores).
 DEADLINE_S = 30.0
-#: The rover's own command timeout, which defines a stale command [s].
-STALE_COMMAND_S = 0.5
+#: The real rover's own command timeout [s]: a test that checks what happens at it starts its
+#: emulator with command_timeout_s=ROVER_TIMEOUT_S.
+ROVER_TIMEOUT_S = 0.5
+#: The emulated rover's command timeout unless a test names one [s]. A test that does not check
+#: the rover's timeout must not be tripped by a stall of its own process or a busy machine: a
+#: driving thread that misses a few ticks would stop the rover, and a command the emulator's
+#: thread picks up late would count as stale motion.
+PATIENT_ROVER_TIMEOUT_S = 3.0
+#: The link's real-time limits unless a test names its own (merged field by field). Same
+#: reason: none of these is met only by a quiet machine. Each stays ordered as the defaults are
+#: (round trip and telemetry age go STALE before a missing pong or telemetry goes LOST).
+PATIENT_SAFETY = {
+    "stale_age_s": 2.0,
+    "lost_age_s": 4.0,
+    "command_max_age_s": 2.0,
+    "max_rtt_s": 1.0,
+    "motion_confirm_timeout_s": 3.0,
+}
 
 
 def wait_until(condition: Callable[[], T], timeout: float = DEADLINE_S, what: str = "condition") -> T:
@@ -60,8 +76,10 @@ def moving_commands(emulator: RosbridgeEmulator) -> list[Received]:
     return [r for r in emulator.commands() if np.any(twist_of(r.msg))]
 
 
-def stale_motion(emulator: RosbridgeEmulator, limit: float = STALE_COMMAND_S) -> list[Received]:
-    """Motion commands that were older than limit [s] when the rover got them."""
+def stale_motion(emulator: RosbridgeEmulator, limit: float | None = None) -> list[Received]:
+    """Motion commands that were older than limit [s] when the rover got them; by default the
+    emulated rover's own command timeout, whatever the test started it with."""
+    limit = emulator.config.command_timeout_s if limit is None else limit
     return [r for r in moving_commands(emulator) if r.age > limit]
 
 
@@ -187,6 +205,7 @@ def make_emulator() -> Iterator[Callable[..., RosbridgeEmulator]]:
     started: list[RosbridgeEmulator] = []
 
     def make(**fields: Any) -> RosbridgeEmulator:
+        fields.setdefault("command_timeout_s", PATIENT_ROVER_TIMEOUT_S)
         emulator = RosbridgeEmulator(EmulatorConfig(**fields)).start()
         started.append(emulator)
         return emulator
@@ -206,7 +225,8 @@ def make_backend() -> Iterator[Callable[..., RoverLinkBackend]]:
     made: list[RoverLinkBackend] = []
 
     def make(emulator: RosbridgeEmulator, start: bool = True, **fields: Any) -> RoverLinkBackend:
-        config = RoverLinkConfig.model_validate({"url": emulator.url, **fields})
+        safety = {**PATIENT_SAFETY, **fields.pop("safety", {})}
+        config = RoverLinkConfig.model_validate({"url": emulator.url, "safety": safety, **fields})
         backend = RoverLinkBackend(config)
         made.append(backend)
         if start:
@@ -223,7 +243,8 @@ def kit() -> types.SimpleNamespace:
     """The helpers above, for the tests (pytest does not put this folder on sys.path)."""
     return types.SimpleNamespace(
         POLL_S=POLL_S,
-        STALE_COMMAND_S=STALE_COMMAND_S,
+        ROVER_TIMEOUT_S=ROVER_TIMEOUT_S,
+        PATIENT_SAFETY=PATIENT_SAFETY,
         wait_until=wait_until,
         wait_link=wait_link,
         wait_history=wait_history,

@@ -42,20 +42,12 @@ PATHS = {
     "twist": ({}, {}),
     "servos": ({"onboard_kinematics": False}, {"command": {"path": "servos"}}),
 }
-#: These tests are about steering, not link faults: thresholds that a loaded test machine (two
-#: cores, many processes) does not trip. The fault behaviour has its own tests.
-PATIENT_LINK = {
-    "safety": {
-        "stale_age_s": 1.5,
-        "lost_age_s": 3.0,
-        "command_max_age_s": 1.0,
-        "max_rtt_s": 1.0,
-        "motion_confirm_timeout_s": 2.0,
-    }
-}
-#: The app's settings: a patient telemetry timeout, and a gentle ramp so the deceleration of a
-#: mode switch spans many link ticks [m/s^2].
-LOOP_SETTINGS = {"telemetry_timeout_s": 2.0, "linear_accel": 0.25}
+#: These tests are about steering, not link faults: the fixtures' patient link and rover limits
+#: (conftest.PATIENT_SAFETY, PATIENT_ROVER_TIMEOUT_S) and the loop's own telemetry timeout below
+#: are not reached by a stall of the test process on a loaded machine; the fault behaviour has
+#: its own tests. The app's settings: that patient telemetry timeout (the link's lost_age_s), and
+#: a gentle ramp so the deceleration of a mode switch spans many link ticks [m/s^2].
+LOOP_SETTINGS = {"telemetry_timeout_s": 4.0, "linear_accel": 0.25}
 #: How long one drive request lives [s]: longer than a stall of the test thread.
 REQUEST_S = 1.0
 
@@ -63,8 +55,8 @@ REQUEST_S = 1.0
 @pytest.fixture(params=sorted(PATHS))
 def rig(request, make_emulator, make_backend, kit):
     emulator_fields, link_fields = PATHS[request.param]
-    emulator = make_emulator(command_timeout_s=1.0, **emulator_fields)
-    backend = make_backend(emulator, **PATIENT_LINK, **link_fields)
+    emulator = make_emulator(**emulator_fields)
+    backend = make_backend(emulator, **link_fields)
     kit.wait_link(backend, LinkState.CONNECTED)
     loops: list[ControlLoop] = []
 

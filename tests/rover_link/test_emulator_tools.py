@@ -71,7 +71,8 @@ def test_cli_emulator_serves_a_backend_and_takes_faults_over_the_control_port(ki
     try:
         ports = json.loads(proc.stdout.readline())
         assert ports["url"] == f"ws://127.0.0.1:{ports['port']}"
-        backend = RoverLinkBackend(RoverLinkConfig(url=ports["url"]))
+        # Patient limits: only the freeze below may make the link LOST, not a busy machine.
+        backend = RoverLinkBackend(RoverLinkConfig(url=ports["url"], safety=kit.PATIENT_SAFETY))
         backend.start()
         kit.wait_link(backend, LinkState.CONNECTED)
         assert control(ports["control_port"], {"cmd": "freeze"}) == {"ok": True}

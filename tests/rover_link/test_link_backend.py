@@ -81,7 +81,8 @@ def test_refused_mode_keeps_zeros_and_says_why(emulator, make_backend, kit):
 
 
 def test_old_non_finite_and_pre_arming_commands_send_zeros(emulator, make_backend, kit):
-    backend = make_backend(emulator, mode_service={"enabled": False})
+    # The limit under test, at its default; a command only ages, so no stall makes one younger.
+    backend = make_backend(emulator, mode_service={"enabled": False}, safety={"command_max_age_s": 0.3})
     kit.wait_link(backend, LinkState.CONNECTED)
     backend.send(command((0.3, 0.0, 0.0)))  # made before arming: must never move the rover
     backend.arm()

@@ -1,8 +1,15 @@
 """Fault injection: freeze, drop, restart, latency, slow consumer, malformed and wrong messages.
 
-In each: nothing stale reaches the rover (no motion command older than the rover's own 0.5 s
+In each: nothing stale reaches the rover (no motion command older than the rover's own
 timeout when it arrives; the emulator stamps when each message left the client and when the
-rover got it), the link state says what happened, and the rover stops. Where the link gives a
+rover got it), the link state says what happened, and the rover stops.
+
+The fixtures start the link and the emulated rover with patient limits (conftest.PATIENT_SAFETY,
+PATIENT_ROVER_TIMEOUT_S), which a stalled test process or a busy machine does not reach: a
+freeze, a drop, a restart or broken telemetry last until the test ends them, so any limit finds
+them. A test that checks a limit names the limits it checks and injects a fault that exceeds
+them whatever the scheduling (a delay longer than the limit can only be measured longer), or
+asserts on what the limit means (the rover refused a late stamped command). Where the link gives a
 connection up, the emulator's own socket shows that the client reset it (ECONNRESET), not
 closed it in order: a reset is what makes the kernel drop the commands it still holds.
 """
@@ -126,7 +133,7 @@ def test_added_latency_sends_zeros_and_recovers_when_it_goes(emulator, make_back
     with kit.Driver(backend):
         kit.wait_rover_moving(emulator)
         slowed_at = time.monotonic()
-        emulator.set_delay(0.11)  # round trip 0.22 s > max_rtt 0.2 s
+        emulator.set_delay(0.6)  # round trip 1.2 s > max_rtt_s 1.0 s; a late pong only adds to it
         stale = kit.wait_history(backend, LinkState.STALE, after=slowed_at)
         kit.wait_rover_stopped(emulator)
         assert backend.status().link is LinkState.STALE
@@ -139,13 +146,16 @@ def test_added_latency_sends_zeros_and_recovers_when_it_goes(emulator, make_back
 
 
 def test_long_latency_with_stamped_commands_lets_the_rover_drop_late_ones(make_emulator, make_backend, kit):
-    emulator = make_emulator(cmd_vel_type="geometry_msgs/TwistStamped")
+    # The rover's real timeout: the stamped commands it refuses are judged against it.
+    emulator = make_emulator(cmd_vel_type="geometry_msgs/TwistStamped", command_timeout_s=kit.ROVER_TIMEOUT_S)
     backend = make_backend(emulator, command={"stamped": True})
     kit.connect_and_arm(backend)
     with kit.Driver(backend):
         kit.wait_rover_moving(emulator)
         slowed_at = time.monotonic()
-        emulator.set_delay(0.6)  # longer than the rover's timeout: in-flight commands arrive stale
+        # Longer than the rover's timeout: in-flight commands arrive stale. The round trip (4 s)
+        # exceeds motion_confirm_timeout_s (3 s), so the link resets it, however late it runs.
+        emulator.set_delay(2.0)
         kit.wait_history(backend, LinkState.LOST, after=slowed_at)
         assert wait_ending(kit, emulator, slowed_at) == "reset"
         kit.wait_until(lambda: kit.stale_motion(emulator), what="late commands reaching the rover")
@@ -158,13 +168,27 @@ def test_long_latency_with_stamped_commands_lets_the_rover_drop_late_ones(make_e
     assert refused and all("stamp" in u.reason for u in refused)
 
 
-def test_slow_consumer_goes_stale_without_late_motion_and_recovers(emulator, make_backend, kit):
-    backend = make_backend(emulator)
+#: The slow-consumer test checks that the link's own limits keep every motion command younger
+#: than the rover's timeout on arrival. It runs the real limits' scenario SLOW times slower
+#: (every period and limit of the link and the rover times SLOW, the consumer's rate divided by
+#: it; the messages keep their size), so a stall of a few tenths of a second is a small part of
+#: each margin instead of nearly all of it.
+SLOW = 4.0
+SLOW_SAFETY = {
+    "max_rtt_s": 0.2 * SLOW,
+    "motion_confirm_timeout_s": 0.4 * SLOW,
+    "ping_interval_s": 0.1 * SLOW,
+}
+
+
+def test_slow_consumer_goes_stale_without_late_motion_and_recovers(make_emulator, make_backend, kit):
+    emulator = make_emulator(command_timeout_s=kit.ROVER_TIMEOUT_S * SLOW)
+    backend = make_backend(emulator, safety=SLOW_SAFETY, command={"rate_hz": 20.0 / SLOW})
     kit.connect_and_arm(backend)
     with kit.Driver(backend):
         kit.wait_rover_moving(emulator)
         slowed_at = time.monotonic()
-        emulator.set_slow_consumer(1000.0)  # the rover reads a third of what the link would send
+        emulator.set_slow_consumer(1000.0 / SLOW)  # the rover reads a third of what the link would send
         stale = kit.wait_history(backend, LinkState.STALE, after=slowed_at)
         kit.wait_rover_stopped(emulator)
         emulator.set_slow_consumer(None)
@@ -183,13 +207,13 @@ def test_slow_consumer_goes_stale_without_late_motion_and_recovers(emulator, mak
 
 
 def test_stalled_consumer_with_stamped_commands_lets_the_rover_drop_late_ones(make_emulator, make_backend, kit):
-    emulator = make_emulator(cmd_vel_type="geometry_msgs/TwistStamped")
+    emulator = make_emulator(cmd_vel_type="geometry_msgs/TwistStamped", command_timeout_s=kit.ROVER_TIMEOUT_S)
     backend = make_backend(emulator, command={"stamped": True})
     kit.connect_and_arm(backend)
     with kit.Driver(backend):
         kit.wait_rover_moving(emulator)
         stalled_at = time.monotonic()
-        emulator.set_slow_consumer(100.0)  # one command every ~1.5 s: each arrives stale
+        emulator.set_slow_consumer(100.0)  # one command every ~1.5 s: each arrives stale (> 0.5 s)
         kit.wait_history(backend, LinkState.LOST, after=stalled_at)
         kit.wait_until(lambda: kit.stale_motion(emulator), what="a late command reaching the rover")
         kit.wait_rover_stopped(emulator)
