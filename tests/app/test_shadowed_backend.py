@@ -2,8 +2,8 @@
 
 import pytest
 
-from sim.backend import SimBackend
 from app.backends import ShadowedBackend
+from sim.backend import SimBackend
 
 
 class LatchingSim(SimBackend):
@@ -11,7 +11,9 @@ class LatchingSim(SimBackend):
     writes each latch call into a journal shared with the other backend of the pair, so the
     test sees the order in which the pair reached them."""
 
-    def __init__(self, name: str, journal: list[tuple[str, str]], fail_estop: bool = False, **kwargs):
+    def __init__(
+        self, name: str, journal: list[tuple[str, str]], fail_estop: bool = False, **kwargs
+    ):
         super().__init__(**kwargs)
         self.name, self.journal, self.fail_estop = name, journal, fail_estop
         self.latched = False
@@ -50,7 +52,7 @@ def test_estop_and_release_reach_both_backends():
 
 
 def test_estop_still_latches_the_shadow_when_the_rover_link_fails():
-    pair, primary, shadow, journal = make_pair(fail_primary=True)
+    pair, _, shadow, journal = make_pair(fail_primary=True)
     try:
         with pytest.raises(ConnectionError, match="primary unreachable"):
             pair.estop()
