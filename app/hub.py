@@ -2,12 +2,14 @@
 
 One task snapshots the control loop, serialises the state once and offers the text to every
 client. A client keeps only the newest state (a slow client skips frames instead of queueing
-them); error and hello frames queue and arrive exactly once. The control loop wakes the hub
-after a tick that picked up a new drive request (at most once per tick), and the hub sends that
-state at once, so the driver sees its command without waiting for the next period; between
-such frames, the hub sends one state_rate_hz period after the last frame, so no client waits
-longer than a period for a state. The lease holder is offered each state first: its sender then
-runs before the viewers' on the loop, and the driver's echo does not wait for 30 viewers' sends.
+them); error and hello frames queue and arrive exactly once. Every client gets a state each
+state_rate_hz period. The control loop also wakes the hub after a tick that picked up a new
+drive request, and the hub sends that state at once to the lease holder, so the driver sees its
+command without waiting for the next period; a state with news for everyone (a new e-stop, its
+release, another phase) goes to every client at once. The lease holder is offered each state
+first: its sender then runs before the viewers' on the loop, and the driver's echo does not wait
+for 100 viewers' sends. (Sending the driver's echoes to every viewer too, at the driver's 50 Hz,
+was 40 % more sends on the event loop, and an e-stop's request waited behind them.)
 """
 
 from __future__ import annotations
@@ -78,6 +80,8 @@ class StateHub:
         self._wake: asyncio.Event | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task | None = None
+        # (estop, estop_generation, phase) of the last state offered to every client.
+        self._shown: tuple | None = None
 
     def start(self) -> None:
         """Start broadcasting (call on the event loop)."""
@@ -113,31 +117,46 @@ class StateHub:
     async def _run(self) -> None:
         loop = asyncio.get_running_loop()
         wake = self._wake
-        self._broadcast()
+        self._broadcast(everyone=True)
+        next_everyone = loop.time() + self._period
         while True:
             if not wake.is_set():
                 # A timer that sets the same event, not wait_for(): that made a task and a
                 # timeout per frame.
-                timer = loop.call_later(self._period, wake.set)
+                timer = loop.call_at(next_everyone, wake.set)
                 try:
                     await wake.wait()
                 finally:
                     timer.cancel()
             wake.clear()
-            self._broadcast()
+            everyone = loop.time() >= next_everyone
+            if self._broadcast(everyone) or everyone:
+                next_everyone = loop.time() + self._period
 
-    def _broadcast(self) -> None:
+    def _broadcast(self, everyone: bool) -> bool:
+        """Offer the newest state to the lease holder, and to every client when `everyone` or
+        when the state has news for all (_news); True when every client was offered it."""
         if not self._clients:
-            return
+            return everyone
+        state = self._control.snapshot()
+        news = self._news(state)
         try:
-            text = self._frames.frame(self._control.snapshot())
+            text = self._frames.frame(state)
         except ValueError:  # a non-finite value slipped into the state: skip the frame
             log.exception("state frame could not be serialised")
-            return
+            return False
         clients = list(self._clients.values())
         for client in clients:
             if client.controlling:
                 client.offer_state(text)
-        for client in clients:
-            if not client.controlling:
-                client.offer_state(text)
+        if everyone or news:
+            for client in clients:
+                if not client.controlling:
+                    client.offer_state(text)
+            self._shown = (state.estop, state.estop_generation, state.phase)
+        return everyone or news
+
+    def _news(self, state) -> bool:
+        """The state changes what every viewer must see now: the e-stop latched, a new press or
+        a release, or another phase (a fault, a re-steer), since the last state all were sent."""
+        return (state.estop, state.estop_generation, state.phase) != self._shown

@@ -33,7 +33,8 @@ while next_t < end:
     wait(max(0.0, next_t - time.monotonic()))
     late.append(time.monotonic() - next_t)
 late.sort()
-print(json.dumps({"p50": round(late[len(late) // 2] * 1e3, 2), "p99": round(late[int(len(late) * 0.99)] * 1e3, 2)}))
+print(json.dumps({"p50": round(late[len(late) // 2] * 1e3, 2), "p99": round(late[int(len(late) * 0.99)] * 1e3, 2),
+                  "p999": round(late[int(len(late) * 0.999)] * 1e3, 2), "max": round(late[-1] * 1e3, 2)}))
 """
 
 
@@ -110,6 +111,6 @@ def start_timer(seconds: float) -> subprocess.Popen:
 
 
 def timer_result(proc: subprocess.Popen) -> dict:
-    """The sleep loop's lateness p50 and p99 [ms] (blocks until it has finished)."""
+    """The sleep loop's lateness p50, p99, p99.9 and max [ms] (blocks until it has finished)."""
     out, _ = proc.communicate()
     return json.loads(out)

@@ -7,6 +7,7 @@ No timing: each test steps the loop by zero sleeps, which run every ready callba
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 
 from app.hub import StateHub
@@ -81,6 +82,7 @@ def test_a_tick_that_picked_up_a_drive_request_is_sent_at_once():
         control = FakeControl()
         hub = StateHub(control, rate_hz=30.0)
         client = hub.connect(can_drive=True)
+        client.controlling = True  # the driver: its echo comes at once
         hub.start()
         await _steps()
         first = await client.frames()  # the broadcast at start
@@ -94,3 +96,30 @@ def test_a_tick_that_picked_up_a_drive_request_is_sent_at_once():
 
     sent_at_once, times = asyncio.run(scenario())
     assert sent_at_once and times == [0.0, 1.0]
+
+
+def test_a_viewer_gets_the_driver_s_echoes_at_the_period_but_news_at_once():
+    """A drive wake goes to the lease holder alone (viewers keep their state_rate_hz frames); a
+    state with news for all (a new e-stop) goes to every client at once."""
+    async def scenario() -> tuple[bool, bool, bool]:
+        control = FakeControl()
+        hub = StateHub(control, rate_hz=1.0)  # a period far longer than the test
+        driver, viewer = hub.connect(can_drive=True), hub.connect(can_drive=True)
+        driver.controlling = True
+        hub.start()
+        await _steps()
+        await driver.frames(), await viewer.frames()  # the broadcast at start
+        to_driver, to_viewer = asyncio.create_task(driver.frames()), asyncio.create_task(viewer.frames())
+        control.tick(1.0)  # a drive request picked up
+        await _steps()
+        echo_to_driver, echo_to_viewer = to_driver.done(), to_viewer.done()
+        control.state = dataclasses.replace(_state(2.0), estop=True, estop_generation=1, phase=Phase.ESTOP)
+        for callback in control.listeners:
+            callback()
+        await _steps()
+        estop_to_viewer = to_viewer.done() and json.loads((await to_viewer)[-1])["estop"]
+        await hub.stop()
+        return echo_to_driver, echo_to_viewer, estop_to_viewer
+
+    echo_to_driver, echo_to_viewer, estop_to_viewer = asyncio.run(scenario())
+    assert echo_to_driver and not echo_to_viewer and estop_to_viewer
