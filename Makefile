@@ -16,8 +16,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# mypy first: strict on the packages pyproject's [tool.mypy] lists (kinematics, backend, control).
+# The lint and the types first: ruff as pyproject's [tool.ruff] says, mypy strict on the packages
+# its [tool.mypy] lists (kinematics, backend, control).
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 	$(PY) -m pytest
 

@@ -76,7 +76,7 @@ class Report:
     worker_pid: int | None
 
     @classmethod
-    def from_manifest(cls, directory: Path, manifest: dict) -> "Report":
+    def from_manifest(cls, directory: Path, manifest: dict) -> Report:
         return cls(directory, tuple(manifest["files"]), manifest.get("worker_pid"))
 
 

@@ -11,7 +11,14 @@ import dataclasses
 import importlib
 
 from backend.delay import DelayedBackend
-from backend.interface import Backend, BackendHealth, BackendStatus, ShadowReport, Telemetry, WheelCommand
+from backend.interface import (
+    Backend,
+    BackendHealth,
+    BackendStatus,
+    ShadowReport,
+    Telemetry,
+    WheelCommand,
+)
 from kinematics import RoverGeometry
 
 from .settings import Settings

@@ -22,6 +22,7 @@ import json
 import logging
 
 from control import ControlLoop
+
 from .serialize import StateFrames
 
 log = logging.getLogger(__name__)

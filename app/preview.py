@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from control.inputs import finite_twist, limit_scale
 from app.settings import Settings
 from backend.state import Phase, RoverState
+from control.inputs import finite_twist, limit_scale
 from kinematics import RoverGeometry
 from kinematics.preview import Preview, preview
 

@@ -66,7 +66,7 @@ class Replay:
         self._epoch_span = int(np.max(data.trace_epoch)) + 1  # len(data) > 0, checked above
 
     @classmethod
-    def open(cls, path: Path | str, clock: Callable[[], float] = time.monotonic) -> "Replay":
+    def open(cls, path: Path | str, clock: Callable[[], float] = time.monotonic) -> Replay:
         return cls(read_recording(path), clock=clock)
 
     # -- timeline --------------------------------------------------------------------------------

@@ -27,13 +27,13 @@ import viser
 from backend.delay import DelayedBackend
 from backend.interface import Backend
 from backend.state import RoverState
+from control import ControlLoop
 from description.robot import urdf_path
 from kinematics import RoverGeometry, unreachable_mode_problem
 from recording import SessionRecorder
 
 from .analysis_worker import AnalysisWorker
 from .calibration_jobs import CalibrationJobs
-from control import ControlLoop
 from .gui import RoverGui, ScenePanel
 from .gui.whatif import WhatIfPanel
 from .port import ControlPort

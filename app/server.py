@@ -32,9 +32,9 @@ from .api.routes import ROUTERS, estop, teleop
 from .collector import Collector
 from .foxglove_live import FoxgloveBridge, bind_socket
 from .guard import HostOriginGuard
+from .hub import StateHub
 from .limits import ExpensiveLimit
 from .page import PageFiles, frontend_dir
-from .hub import StateHub
 from .runtime import BackendFactory, Runtime
 from .settings import Settings
 

@@ -22,7 +22,15 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    SecretStr,
+    field_validator,
+    model_validator,
+)
 from pydantic.fields import FieldInfo
 from pydantic_settings import (
     BaseSettings,
@@ -32,8 +40,8 @@ from pydantic_settings import (
 )
 
 from app.guard import normalize_host, normalize_origin
-from control.config import ControlConfig, TraceConfig
 from backend.delay import MAX_DELAY as MAX_LINK_DELAY
+from control.config import ControlConfig, TraceConfig
 from description.robot import WHEEL_SETS
 from description.terrain import TERRAIN_KINDS
 from sim.soil_file import load_soil_file
@@ -196,7 +204,7 @@ class SimSettings(_Group):
     )
 
     @model_validator(mode="after")
-    def _one_soil(self) -> "SimSettings":
+    def _one_soil(self) -> SimSettings:
         # Both would leave the operator guessing which ground the rover is on.
         if self.soil_file is not None and "soil" in self.model_fields_set:
             raise ValueError("give --soil or --soil-file, not both")

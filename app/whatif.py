@@ -32,7 +32,7 @@ def check_steer_limits_deg(steer_limits_deg: Sequence[Sequence[float]]) -> np.nd
     limits = np.asarray(steer_limits_deg, dtype=float)
     if limits.shape != (4, 2):
         raise ValueError(f"steer_limits_deg must be four [low, high] pairs (FL, FR, RL, RR) [deg], got shape {limits.shape}")
-    for name, (low, high) in zip(WHEEL_NAMES, limits):
+    for name, (low, high) in zip(WHEEL_NAMES, limits, strict=False):
         if not (math.isfinite(low) and math.isfinite(high)):
             raise ValueError(f"{name.upper()} steering range must be finite [deg], got [{low}, {high}]")
         if not -STEER_BOUND_DEG <= low <= 0.0 <= high <= STEER_BOUND_DEG:

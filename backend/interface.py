@@ -78,7 +78,7 @@ class WheelCommand:
         )
 
     @classmethod
-    def stop(cls, steer: Any, stamp: float, mode: str | None = None) -> "WheelCommand":
+    def stop(cls, steer: Any, stamp: float, mode: str | None = None) -> WheelCommand:
         """Zero wheel speeds, steering held where it is."""
         return cls(steer=steer, wheel_speed=np.zeros(4), twist=np.zeros(3), mode=mode, stamp=stamp)
 
@@ -165,7 +165,7 @@ class TerrainInfo:
     parameters: tuple[tuple[str, Any], ...] = ()
 
     @classmethod
-    def from_description(cls, description: Mapping[str, Any]) -> "TerrainInfo":
+    def from_description(cls, description: Mapping[str, Any]) -> TerrainInfo:
         """From a terrain's describe() dict ({"kind": ..., **parameters}); ValueError without a kind."""
         kind = description.get("kind")
         if not isinstance(kind, str):
@@ -236,7 +236,7 @@ class BackendStatus(BackendHealth):
     diagnostics: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
-    def from_health(cls, health: BackendHealth, **facts: Any) -> "BackendStatus":
+    def from_health(cls, health: BackendHealth, **facts: Any) -> BackendStatus:
         """A full status with `health`'s fields and the given facts (terrain=, soil=, shadow=,
         diagnostics=)."""
         return cls(

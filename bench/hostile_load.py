@@ -75,7 +75,7 @@ async def _viewers(url: str, count: int) -> dict:
     base = "ws" + url[len("http"):] + "api/teleop"
     sockets = [await connect(base, compression=None, max_size=None) for _ in range(count)]
     gaps = [_Gaps() for _ in sockets]
-    tasks = [asyncio.create_task(_viewer(ws, g)) for ws, g in zip(sockets, gaps)]
+    tasks = [asyncio.create_task(_viewer(ws, g)) for ws, g in zip(sockets, gaps, strict=False)]
     print(json.dumps({"ready": True}), flush=True)
     await asyncio.to_thread(sys.stdin.readline)  # "start"
     for g in gaps:

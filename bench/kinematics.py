@@ -58,7 +58,7 @@ def _batched(mode: str, policy: str, rng, prefix: str, result: dict, wpilib_rate
     sigma = np.array(SIGMA)
     for n in BATCHES:
         batch = rng.normal(size=(n, 3)) * sigma
-        seconds = _median(lambda: solve(mode, batch, policy=policy), number=max(1, 10**5 // n // 5))
+        seconds = _median(lambda batch=batch: solve(mode, batch, policy=policy), number=max(1, 10**5 // n // 5))
         result[f"{prefix}twists_per_s_N{n}"] = round(n / seconds)
         if wpilib_rate:
             result[f"{prefix}batched_vs_wpilib_N{n}"] = round(n / seconds / wpilib_rate, 2)

@@ -40,7 +40,15 @@ from bench import machine
 from bench.latency_analysis import SYNTH_IDLE_S, analysis_case, synthesise_recording
 from bench.latency_foxglove import FoxgloveSubscriber
 from bench.latency_load import Session
-from bench.live import cpu_seconds, ms, start_server, start_timer, stats_ms, stop_server, timer_result
+from bench.live import (
+    cpu_seconds,
+    ms,
+    start_server,
+    start_timer,
+    stats_ms,
+    stop_server,
+    timer_result,
+)
 
 #: Issue 12's load: viewers of each kind, and the driver's rate [Hz].
 TELEOP_VIEWERS, VISER_VIEWERS, DRIVE_HZ = 30, 5, 50.0

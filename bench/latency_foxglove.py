@@ -36,7 +36,7 @@ class FoxgloveSubscriber:
     def reset(self) -> None:
         self.messages = self.bytes = 0
 
-    async def __aenter__(self) -> "FoxgloveSubscriber":
+    async def __aenter__(self) -> FoxgloveSubscriber:
         self._ws = await connect(self.url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=WARMUP_TIMEOUT)
         async with asyncio.timeout(WARMUP_TIMEOUT):
             channels: list[dict] = []

@@ -176,7 +176,7 @@ class Session:
         self._driver_ws = None
         self._stop = asyncio.Event()
 
-    async def __aenter__(self) -> "Session":
+    async def __aenter__(self) -> Session:
         try:
             await self._open()
         except BaseException:

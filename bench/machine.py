@@ -62,7 +62,7 @@ FINGERPRINT = ("cpu_model", "cores", "python", "numpy", "pybullet", "platform")
 
 
 def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).astimezone().isoformat(timespec="seconds")
 
 
 def _version(package: str) -> str | None:

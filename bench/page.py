@@ -117,7 +117,7 @@ _PROBE = """
     if (parseFloat(getComputedStyle(canvas).opacity) >= 1) { marks.rover = now(); clearInterval(probe); }
   }, %(interval)d);
 })();
-""" % {"panel": PANEL_TEXT, "scale": PROBE_SCALE, "dark": DARK_LUMINANCE, "share": DARK_SHARE, "interval": PROBE_MS}
+""" % {"panel": PANEL_TEXT, "scale": PROBE_SCALE, "dark": DARK_LUMINANCE, "share": DARK_SHARE, "interval": PROBE_MS}  # noqa: UP031 (JavaScript braces)
 
 #: In a document: its time origin [epoch ms] and its own load steps [ms from that origin].
 _ENTRIES = """() => {

@@ -306,7 +306,7 @@ def rewrite(text: str, data: dict) -> str:
     unknown block, an unmatched, nested or repeated marker."""
     markers = list(_MARKER.finditer(text))
     out, position, seen = [], 0, set()
-    for begin, end in zip(markers[::2], markers[1::2]):
+    for begin, end in zip(markers[::2], markers[1::2], strict=False):
         kind_b, name = begin.group(1), begin.group(2)
         if kind_b != "begin" or end.group(1) != "end" or end.group(2) != name:
             raise ValueError(f"bench markers out of order near {begin.group(0)!r} / {end.group(0)!r}")

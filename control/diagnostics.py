@@ -7,7 +7,6 @@ enough for a 30 s bench window and its p99.9 (`archimede bench hostile`).
 from __future__ import annotations
 
 import threading
-
 from typing import Any
 
 import numpy as np

@@ -13,15 +13,13 @@ from __future__ import annotations
 import logging
 import math
 import threading
-
 from typing import Any
 
 import numpy as np
 
 from backend.interface import Telemetry
-from kinematics import Odometry, RoverGeometry
-
 from control.traces import TraceBuffer
+from kinematics import Odometry, RoverGeometry
 
 log = logging.getLogger(__name__)
 

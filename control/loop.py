@@ -1,5 +1,7 @@
 """The control loop's façade, ControlLoop: one thread ticks at a fixed rate, operator command ->
 drive mode -> kinematics.PhaseController -> backend, and telemetry -> odometry -> RoverState.
+Longer than 500 lines because it is the one façade (app.port.ControlPort) over the jobs in the
+modules beside it, a short method each, and the tick that runs them in order.
 
 Everything the operator can ask goes through the thread-safe ControlPort methods. Drive, mode,
 policy, limits and reset only record the request (inputs.py); the loop applies it on its next
@@ -31,15 +33,28 @@ from collections.abc import Callable
 
 import numpy as np
 
-from backend.state import Phase, RoverState
 from backend.delay import MAX_DELAY
 from backend.interface import Backend, BackendHealth, SteeringCommand, WheelCommand
-from kinematics import ControlOutput, PhaseController, RoverGeometry, check_policy, unreachable_mode_problem
+from backend.state import Phase, RoverState
+from kinematics import (
+    ControlOutput,
+    PhaseController,
+    RoverGeometry,
+    check_policy,
+    unreachable_mode_problem,
+)
 
 from .config import ControlConfig, TraceConfig
 from .diagnostics import Diagnostics
 from .estimator import Estimator
-from .inputs import OperatorInputs, UnreachableMode, check_duration, check_speed_limits, finite_twist, twist_from_icr
+from .inputs import (
+    OperatorInputs,
+    UnreachableMode,
+    check_duration,
+    check_speed_limits,
+    finite_twist,
+    twist_from_icr,
+)
 from .lease import Lease
 from .mailbox import ARM, RELEASE, Mailbox, Request
 from .prediction import Predictor

@@ -15,16 +15,15 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-
 from typing import Any
 
 import numpy as np
 
 from backend.interface import WHEEL_NAMES, BackendHealth, BackendStatus
 from backend.report import published_status
+from backend.state import Phase, RoverState, WheelState
 from kinematics import ControlOutput, RoverGeometry
 
-from backend.state import Phase, RoverState, WheelState
 from .estimator import Estimator
 from .prediction import PATH_POINTS, Predictor
 

@@ -144,7 +144,7 @@ def generate_urdf(geometry: RoverGeometry, name: str | None = None) -> str:
     positions = geometry.wheel_positions
     lx, ly = geometry.half_wheelbase, geometry.half_track
     expected = [[lx, ly], [lx, -ly], [-lx, ly], [-lx, -ly]]
-    if not all(math.isclose(a, b, abs_tol=1e-9) for row, ref in zip(positions, expected) for a, b in zip(row, ref)):
+    if not all(math.isclose(a, b, abs_tol=1e-9) for row, ref in zip(positions, expected, strict=False) for a, b in zip(row, ref, strict=False)):
         raise ValueError(
             f"wheel_positions must be a rectangle (+-lx, +-ly) in order FL, FR, RL, RR, got {positions.tolist()}"
         )

@@ -200,7 +200,7 @@ class HeightfieldTerrain:
         }
 
     @classmethod
-    def from_description(cls, description: dict) -> "HeightfieldTerrain":
+    def from_description(cls, description: dict) -> HeightfieldTerrain:
         """The terrain describe() described (the viewer rebuilds the same heights from it);
         keys a description lacks take the defaults."""
         if description.get("kind", cls.kind) != cls.kind:

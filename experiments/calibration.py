@@ -263,7 +263,7 @@ class _Evaluations:
         self.scale = np.array([[1.0, 100.0 / run.odometry_length] for run in runs])
 
     def soil(self, x: np.ndarray) -> Soil:
-        return dataclasses.replace(self.start, **{name: float(v) for name, v in zip(self.names, x)})
+        return dataclasses.replace(self.start, **{name: float(v) for name, v in zip(self.names, x, strict=False)})
 
     def rows(self, xs: list[np.ndarray]) -> list[list[dict]]:
         """Each candidate's replay rows (run order), running the ones not cached in one batch."""
@@ -351,8 +351,8 @@ def calibrate(
     lower = np.array([limits[n][0] for n in names], dtype=float)
     upper = np.array([limits[n][1] for n in names], dtype=float)
     if not np.all(lower < upper):
-        raise CalibrationError(f"bounds must have low < high, got {dict(zip(names, zip(lower, upper)))}")
-    for n, low, high in zip(names, lower, upper):
+        raise CalibrationError(f"bounds must have low < high, got {dict(zip(names, zip(lower, upper, strict=False), strict=False))}")
+    for n, low, high in zip(names, lower, upper, strict=False):
         problem = soil_value_problem(n, float(low)) or soil_value_problem(n, float(high))
         if problem is not None:  # every candidate soil must be one the simulator can run
             raise CalibrationError(f"bounds of {n}: {problem}")
@@ -400,7 +400,7 @@ def calibrate(
     return CalibrationResult(
         start=start, fitted=fitted, fit=names, parameters=parameters,
         correlation=None if correlation is None else correlation.tolist(),
-        runs=[_run_report(run, b, a) for run, b, a in zip(runs, before_rows, after_rows)],
+        runs=[_run_report(run, b, a) for run, b, a in zip(runs, before_rows, after_rows, strict=False)],
         optimizer={
             "method": "scipy.optimize.least_squares, trust-region reflective (trf), bounded; forward-difference "
                       "Jacobian",

@@ -24,7 +24,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from experiments.calibration import FITTABLE, MAX_EVALUATIONS, CalibrationError, calibrate, recorded_run
+from experiments.calibration import (
+    FITTABLE,
+    MAX_EVALUATIONS,
+    CalibrationError,
+    calibrate,
+    recorded_run,
+)
 from experiments.calibration_report import write_calibration
 from experiments.executor import Executor, RayUnavailable
 from sim.soil_file import load_soil_file

@@ -33,7 +33,7 @@ def write_calibration(result: CalibrationResult, out_dir: Path) -> list[Path]:
     """The three files in out_dir (made if missing); their paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     lines = [f"Calibrated by archimede calibrate at {stamp} from {result.start.name}, on "
              f"{len(result.runs)} recording(s): {', '.join(run['recording'] for run in result.runs)}"]
     for p in result.parameters:

@@ -113,7 +113,7 @@ class CampaignSpec:
         out = []
         for values in itertools.product(*(self.axes[name] for name in names)):
             for repeat in range(self.repeats):
-                point = {**self.fixed, **dict(zip(names, values)), "repeat": repeat}
+                point = {**self.fixed, **dict(zip(names, values, strict=False)), "repeat": repeat}
                 point["run"] = len(out)
                 out.append(point)
         return out
@@ -390,11 +390,11 @@ def plot_against(path: Path, result: CampaignResult, rows: list[dict], x_axis: s
     fig = figure(7.0, 4.8)
     ax = fig.add_subplot(1, 1, 1)
     offsets = np.linspace(-0.25, 0.25, len(groups)) if len(groups) > 1 else [0.0]
-    for offset, (key, by_x) in zip(offsets, sorted(groups.items(), key=lambda kv: repr(kv[0]))):
+    for offset, (key, by_x) in zip(offsets, sorted(groups.items(), key=lambda kv: repr(kv[0])), strict=False):
         xs = np.array(sorted(by_x))
         ys = np.array([np.nanmean([r[metric] for r in by_x[x]]) for x in xs])
         label = ", ".join(f"{name}={value:g}" if isinstance(value, float) else f"{name}={value}"
-                          for name, value in zip(others, key)) or metric
+                          for name, value in zip(others, key, strict=False)) or metric
         if band is not None:
             low = np.array([np.nanmean([r[band[0]] for r in by_x[x]]) for x in xs])
             high = np.array([np.nanmean([r[band[1]] for r in by_x[x]]) for x in xs])

@@ -37,7 +37,7 @@ class Executor:
         self._ray = None
         self._remote: dict[Callable, Any] = {}
 
-    def __enter__(self) -> "Executor":
+    def __enter__(self) -> Executor:
         return self
 
     def __exit__(self, *exc) -> None:

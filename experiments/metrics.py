@@ -146,7 +146,7 @@ def slip_windows(
     if not (math.isfinite(skip) and skip >= 0.0):
         raise ValueError(f"skip must be a time >= 0 [s], got {skip!r}")
     starts, ends = [], []
-    for begin, end in zip(*_runs(drive)):
+    for begin, end in zip(*_runs(drive), strict=False):
         cuts = np.arange(times[begin] + skip, times[end - 1] - window + 1e-9, window)
         if cuts.size == 0:
             continue

@@ -39,7 +39,7 @@ def write_csv(path: Path, columns: dict[str, Sequence]) -> Path:
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(names)
-        for row in zip(*(columns[name] for name in names)):
+        for row in zip(*(columns[name] for name in names), strict=False):
             writer.writerow([_cell(v) for v in row])
     return path
 

@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+from description.robot import WHEEL_SETS
 from experiments import scenario_report
 from experiments.output import write_json
 from experiments.scenario_recording import write_scenario_recording
@@ -31,7 +32,6 @@ from experiments.scenarios import (
     run_scenario,
     run_slip_sweep,
 )
-from description.robot import WHEEL_SETS
 from sim.sensors import SensorConfig
 from sim.soil_file import load_soil_file
 

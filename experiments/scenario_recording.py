@@ -21,12 +21,11 @@ from pathlib import Path
 from backend.interface import BackendHealth, BackendStatus, LinkState, TerrainInfo
 from backend.report import published_status
 from backend.state import Phase, RoverState, WheelState
+from experiments.scenarios import ScenarioResult
 from kinematics import Odometry, RoverGeometry
 from recording import SessionRecorder
 from recording.catalogue import NAME_PATTERN
 from sim.soil_file import soil_values
-
-from experiments.scenarios import ScenarioResult
 
 _WHEELS = ("fl", "fr", "rl", "rr")
 

@@ -20,7 +20,7 @@ def write_series_csv(path: Path, result: ScenarioResult) -> Path:
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(names)
-        for row in zip(*columns):
+        for row in zip(*columns, strict=False):
             writer.writerow([v if isinstance(v, str) else f"{float(v):.6g}" for v in row])
     return path
 
@@ -53,7 +53,7 @@ def plot_slip(path: Path, sweep: SlipSweepResult) -> Path:
     for row in sweep.table:
         groups.setdefault((row["setup"], row["wheel_speed"]), []).append(row)
     offsets = np.linspace(-0.3, 0.3, max(len(groups), 1))
-    for offset, ((setup, omega), rows) in zip(offsets, sorted(groups.items())):
+    for offset, ((setup, omega), rows) in zip(offsets, sorted(groups.items()), strict=False):
         rows = sorted(rows, key=lambda r: r["slope_deg"])
         slope = np.array([r["slope_deg"] for r in rows]) + offset
         median = np.array([r["slip_median_pct"] for r in rows])

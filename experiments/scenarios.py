@@ -32,9 +32,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from experiments import metrics as figures
 from description.robot import WHEEL_SETS
 from description.terrain import FlatTerrain, InclineTerrain, Terrain
+from experiments import metrics as figures
 from kinematics import DRIVE_MODES, Odometry, RoverGeometry, integrate_se2, solve
 from kinematics import check_mode as check_drive_mode
 from kinematics.phases import ControllerConfig, PhaseController

@@ -120,7 +120,7 @@ class RoverGeometry:
         max_wheel_speed: float = ARCHIMEDE_SERVO_SPEED,
         max_steer_rate: float = ARCHIMEDE_SERVO_SPEED,
         name: str = "rover",
-    ) -> "RoverGeometry":
+    ) -> RoverGeometry:
         """A rectangular rover: wheels at (+-wheelbase/2, +-track/2) [m].
 
         steer_limits defaults to the Archimede's asymmetric ranges (FL/RR mirror FR/RL).
@@ -142,7 +142,7 @@ class RoverGeometry:
         )
 
     @classmethod
-    def archimede(cls, wheel_set: WheelSet = "low_grousers") -> "RoverGeometry":
+    def archimede(cls, wheel_set: WheelSet = "low_grousers") -> RoverGeometry:
         """The paper's rover (ROVER_MODEL.md section 1)."""
         if wheel_set not in ARCHIMEDE_WHEEL_RADIUS:
             raise ValueError(f"wheel_set must be one of {sorted(ARCHIMEDE_WHEEL_RADIUS)}, got {wheel_set!r}")

@@ -77,7 +77,7 @@ def regions(mode: str | DriveMode, geometry: RoverGeometry | None = None, extent
     if drive_mode.origin_only:
         points.append(np.zeros(2))
     elif drive_mode.line_x is not None:
-        for start, direction, length in zip(sets.seg_start, sets.seg_dir, sets.seg_length):
+        for start, direction, length in zip(sets.seg_start, sets.seg_dir, sets.seg_length, strict=False):
             end = start + direction * min(length, 4.0 * extent)
             part = shapely.LineString([start, end]).intersection(clip)
             if not part.is_empty and part.length > 0:

@@ -143,7 +143,7 @@ def _heading_band_names(intervals: list[tuple[float, float]]) -> list[str]:
 def _excluded_cones(geometry: RoverGeometry, reach: float) -> list[Polygon]:
     """The eight open half-cones of S- as triangles reaching `reach` metres from their apex."""
     cones = []
-    for (px, py), (low, high) in zip(geometry.wheel_positions, geometry.steer_limits):
+    for (px, py), (low, high) in zip(geometry.wheel_positions, geometry.steer_limits, strict=False):
         # Excluded rolling lines run from `high` to `low + pi`; (P - p) is 90 deg ahead of them.
         first = high + 0.5 * math.pi
         last = low + math.pi + 0.5 * math.pi
@@ -281,7 +281,7 @@ def _polygon_edges(polygon: Polygon, extent: float) -> list[tuple[FloatArray, Fl
     rings = [polygon.exterior, *polygon.interiors]
     for ring in rings:
         coords = np.asarray(ring.coords)
-        for a, b in zip(coords[:-1], coords[1:]):
+        for a, b in zip(coords[:-1], coords[1:], strict=False):
             a_out = np.max(np.abs(a)) >= extent - _EDGE_TOLERANCE
             b_out = np.max(np.abs(b)) >= extent - _EDGE_TOLERANCE
             if a_out and b_out:
@@ -324,7 +324,7 @@ def _line_rays(
 
 def _mode_headings(mode: DriveMode, splus: SPlus) -> tuple[FloatArray, tuple[str, ...]]:
     intervals, bands = [], []
-    for (lo, hi), band in zip(splus.headings, splus.heading_bands):
+    for (lo, hi), band in zip(splus.headings, splus.heading_bands, strict=False):
         if band in mode.headings:
             intervals.append((lo, hi))
             bands.append(band)

@@ -66,7 +66,7 @@ class Solution:
         state[name] = value
         return value
 
-    def row(self, index: int) -> "Solution":
+    def row(self, index: int) -> Solution:
         """One row as a batch of one."""
         pick = slice(index, index + 1)
         return dataclasses.replace(
@@ -319,7 +319,7 @@ def _run_kernel(table: FloatArray, command: FloatArray, steer_now: FloatArray, p
     bounds = np.linspace(0, rows, threads + 1).astype(int).tolist()
     pool = _pool()
     parts = [pool.submit(_ROWS, table, command, steer_now, policy_code, lo, hi, buffer)
-             for lo, hi in zip(bounds[:-2], bounds[1:-1])]
+             for lo, hi in zip(bounds[:-2], bounds[1:-1], strict=False)]
     # The calling thread solves the last range itself rather than wait idle for a worker.
     _ROWS(table, command, steer_now, policy_code, bounds[-2], bounds[-1], buffer)
     for done in parts:

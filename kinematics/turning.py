@@ -59,7 +59,7 @@ def unreachable_mode_problem(mode: str | DriveMode, geometry: RoverGeometry) -> 
     reach = wheel_admissible(np.zeros((1, 2)), geometry)[0]
     if bool(np.all(reach)):
         return None
-    wheels = ", ".join(name for name, ok in zip(("FL", "FR", "RL", "RR"), reach) if not ok)
+    wheels = ", ".join(name for name, ok in zip(("FL", "FR", "RL", "RR"), reach, strict=False) if not ok)
     return (f"{drive_mode.name} cannot be driven by this rover: the steering ranges of {wheels} cannot "
             "point the wheel square to its radius from the centre")
 

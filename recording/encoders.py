@@ -20,7 +20,13 @@ from backend.state import RoverState
 from kinematics import RoverGeometry, forward
 from kinematics.rotations import quat_from_rpy, to_xyzw
 
-from .cdr import encode_joint_state, encode_odometry, encode_pose_stamped, encode_tf, encode_twist_stamped
+from .cdr import (
+    encode_joint_state,
+    encode_odometry,
+    encode_pose_stamped,
+    encode_tf,
+    encode_twist_stamped,
+)
 from .schemas import BODY_FRAME, ODOMETRY_FRAME, STEER_JOINTS, WHEEL_JOINTS, WORLD_FRAME
 
 
@@ -40,7 +46,7 @@ def _pose3_json(values) -> dict | None:
     if values is None:
         return None
     keys = ("x", "y", "z", "roll", "pitch", "yaw")
-    return {k: finite(v) for k, v in zip(keys, values)}
+    return {k: finite(v) for k, v in zip(keys, values, strict=False)}
 
 
 def _dumps(value: Any) -> bytes:

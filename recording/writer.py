@@ -23,7 +23,13 @@ from pathlib import Path
 from backend.state import RoverState
 from kinematics import RoverGeometry
 
-from .catalogue import RecordingInfo, list_recordings, new_recording_path, recording_info, recording_path
+from .catalogue import (
+    RecordingInfo,
+    list_recordings,
+    new_recording_path,
+    recording_info,
+    recording_path,
+)
 from .encoders import StateEncoders
 from .errors import RecordingError
 from .scene import SceneStream, robot_description
@@ -136,7 +142,7 @@ class SessionRecorder:
             except OSError as error:
                 raise RecordingError(f"cannot create the recordings directory {self.directory}: {error}") from None
             now = self._clock()
-            started = datetime.datetime.fromtimestamp(now, tz=datetime.timezone.utc)
+            started = datetime.datetime.fromtimestamp(now, tz=datetime.UTC)
             path = new_recording_path(self.directory, started, meta.get("session"))
             full_meta = {
                 **meta,

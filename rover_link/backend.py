@@ -40,7 +40,14 @@ import time
 from pathlib import Path
 
 from backend.interface import ArmRefused as InterfaceArmRefused
-from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, Telemetry, WheelCommand
+from backend.interface import (
+    Backend,
+    BackendHealth,
+    BackendStatus,
+    LinkState,
+    Telemetry,
+    WheelCommand,
+)
 from kinematics import check_mode
 from rover_link import messages
 from rover_link.config import RoverLinkConfig, load_config
@@ -79,7 +86,7 @@ class RoverLinkBackend(Backend):
         self._thread: threading.Thread | None = None
 
     @classmethod
-    def from_args(cls, url: str | None = None, config_path: str | Path | None = None) -> "RoverLinkBackend":
+    def from_args(cls, url: str | None = None, config_path: str | Path | None = None) -> RoverLinkBackend:
         """What `--backend rover --rover-url URL [--rover-config FILE]` needs."""
         return cls(load_config(config_path, url=url))
 

@@ -231,7 +231,7 @@ class JointsConfig(_Model):
         return (self.fl, self.fr, self.rl, self.rr)
 
     @model_validator(mode="after")
-    def _unique(self) -> "JointsConfig":
+    def _unique(self) -> JointsConfig:
         names = [n for w in self.wheels for n in (w.steer_joint, w.drive_joint)]
         if len(set(names)) != len(names):
             raise ValueError(f"joint names must be unique across the four wheels, got {names}")
@@ -327,7 +327,7 @@ class SafetyConfig(_Model):
     )
 
     @model_validator(mode="after")
-    def _order(self) -> "SafetyConfig":
+    def _order(self) -> SafetyConfig:
         if self.lost_age_s <= self.stale_age_s:
             raise ValueError(
                 f"lost_age_s ({self.lost_age_s} s) must exceed stale_age_s ({self.stale_age_s} s); "
@@ -348,7 +348,7 @@ class ConnectionConfig(_Model):
     max_message_bytes: int = Field(1 << 20, ge=1 << 12, le=1 << 26, description="largest accepted message")
 
     @model_validator(mode="after")
-    def _order(self) -> "ConnectionConfig":
+    def _order(self) -> ConnectionConfig:
         if self.backoff_max_s < self.backoff_min_s:
             raise ValueError(f"backoff_max_s ({self.backoff_max_s}) must be >= backoff_min_s ({self.backoff_min_s})")
         return self
@@ -399,7 +399,7 @@ class RoverLinkConfig(_Model):
         if parts.scheme not in ("ws", "wss") or not parts.hostname:
             raise ValueError(f"url {value!r} must look like ws://HOST:9090 (scheme ws or wss, with a host)")
         try:
-            parts.port
+            _ = parts.port  # urlsplit checks the port only when it is read
         except ValueError as exc:
             raise ValueError(f"url {value!r} has a bad port: {exc}") from None
         return value
@@ -412,7 +412,7 @@ class RoverLinkConfig(_Model):
         return value
 
     @model_validator(mode="after")
-    def _consistent(self) -> "RoverLinkConfig":
+    def _consistent(self) -> RoverLinkConfig:
         if self.ros_version == 1:
             for what, type_name in self.all_types().items():
                 if "/msg/" in type_name or "/srv/" in type_name:
@@ -423,7 +423,7 @@ class RoverLinkConfig(_Model):
         if self.command.path == "joints":
             missing = [
                 f"joints.{wheel}.{field}"
-                for wheel, joints in zip(("fl", "fr", "rl", "rr"), self.joints.wheels)
+                for wheel, joints in zip(("fl", "fr", "rl", "rr"), self.joints.wheels, strict=False)
                 for field in ("steer_command_topic", "drive_command_topic")
                 if getattr(joints, field) is None
             ]
@@ -446,7 +446,7 @@ class RoverLinkConfig(_Model):
             "joint_commands.drive_type": self.joint_commands.drive_type,
         }
 
-    def with_url(self, url: str) -> "RoverLinkConfig":
+    def with_url(self, url: str) -> RoverLinkConfig:
         """A copy pointing at another rosbridge URL (validated)."""
         return RoverLinkConfig.model_validate({**self.model_dump(), "url": url})
 

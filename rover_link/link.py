@@ -100,7 +100,7 @@ async def _sleep_unless_closing(shared: LinkShared, seconds: float) -> None:
     try:
         async with asyncio.timeout(seconds):
             await shared.closing.wait()
-    except asyncio.TimeoutError:
+    except TimeoutError:
         pass
 
 

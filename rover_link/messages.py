@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Iterable, Mapping
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -111,7 +112,7 @@ def servo_goals_msg(
             f"steer and wheel_speed must have 4 values (FL, FR, RL, RR), got {steer.shape}, {wheel_speed.shape}"
         )
     msg: dict[str, Any] = {"header": header(seconds, frame_id, ros_version)}
-    for ours, speed_field, steer_field in zip(SERVO_MOTOR_ORDER, SERVO_SPEED_FIELDS, SERVO_STEER_FIELDS):
+    for ours, speed_field, steer_field in zip(SERVO_MOTOR_ORDER, SERVO_SPEED_FIELDS, SERVO_STEER_FIELDS, strict=False):
         msg[speed_field] = float(wheel_speed[ours])
         msg[steer_field] = float(steer[ours])
     for field in _SERVO_UNUSED_FIELDS:
@@ -135,7 +136,7 @@ def parse_servo_goals(msg: Any) -> ServoGoalsSample:
     if not isinstance(frame_id, str):
         raise MessageError(f"header.frame_id must be a string, got {frame_id!r}")
     steer, speed = np.zeros(4), np.zeros(4)
-    for ours, speed_field, steer_field in zip(SERVO_MOTOR_ORDER, SERVO_SPEED_FIELDS, SERVO_STEER_FIELDS):
+    for ours, speed_field, steer_field in zip(SERVO_MOTOR_ORDER, SERVO_SPEED_FIELDS, SERVO_STEER_FIELDS, strict=False):
         speed[ours] = _number(_field(msg, speed_field), speed_field)
         steer[ours] = _number(_field(msg, steer_field), steer_field)
     return ServoGoalsSample(stamp_of(msg), frame_id, steer, speed)

@@ -40,11 +40,11 @@ class Goals:
     wheel_speed: np.ndarray  # (4,) [rad/s]
 
     @classmethod
-    def of(cls, command: WheelCommand) -> "Goals":
+    def of(cls, command: WheelCommand) -> Goals:
         return cls(command.twist, command.steer, command.wheel_speed)
 
     @classmethod
-    def stop(cls, steer: np.ndarray | None) -> "Goals":
+    def stop(cls, steer: np.ndarray | None) -> Goals:
         """Zero twist and wheel speeds, steering held at `steer` (the measured angles)."""
         return cls(np.zeros(3), None if steer is None else np.array(steer, dtype=float), np.zeros(4))
 
@@ -127,7 +127,7 @@ class JointPath(CommandPath):
         steer_rover = self.joints.steer_to_rover(goals.steer)
         speed_rover = self.joints.drive_to_rover(goals.wheel_speed)
         out: Publications = []
-        for (steer_topic, drive_topic), s, w in zip(self._wheel_topics(), steer_rover, speed_rover):
+        for (steer_topic, drive_topic), s, w in zip(self._wheel_topics(), steer_rover, speed_rover, strict=False):
             out.append((steer_topic, {"data": float(s)}))
             out.append((drive_topic, {"data": float(w)}))
         return out

@@ -19,7 +19,8 @@ import socket
 import struct
 import time
 import urllib.parse
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed
@@ -118,7 +119,7 @@ class RosbridgeConnection:
         max_message_bytes: int = 1 << 20,
         on_status: Callable[[ServerStatus], None] | None = None,
         on_bad_message: Callable[[str, str], None] | None = None,
-    ) -> "RosbridgeConnection":
+    ) -> RosbridgeConnection:
         """Connect (TCP + WebSocket handshake within timeout [s]) with a small send buffer."""
         host, port = _split_url(url)
         loop = asyncio.get_running_loop()
@@ -156,7 +157,7 @@ class RosbridgeConnection:
         try:
             async with asyncio.timeout(timeout):
                 ws = await _connect()
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise RosbridgeError(f"no rosbridge handshake from {url} within {timeout:.1f} s") from None
         except (OSError, ValueError) as exc:
             raise RosbridgeError(f"cannot connect to {url}: {exc}") from None
@@ -231,7 +232,7 @@ class RosbridgeConnection:
             await self._send(message)
             async with asyncio.timeout(timeout):
                 return await future
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise ServiceCallError(f"{service}: no response within {timeout:.1f} s") from None
         except RosbridgeError as exc:
             raise ServiceCallError(f"{service}: {exc}") from None
@@ -359,7 +360,7 @@ class RosbridgeConnection:
         try:
             async with asyncio.timeout(CLOSE_TIMEOUT_S):
                 await self._ws.close()
-        except (asyncio.TimeoutError, OSError, ConnectionClosed):
+        except (TimeoutError, OSError, ConnectionClosed):
             self.abort()
         await self.wait_closed()
 

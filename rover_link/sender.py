@@ -94,7 +94,7 @@ class CommandSender:
                 try:
                     async with asyncio.timeout(timeout):
                         await shared.wake.wait()
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
 
     async def handle_requests(self) -> None:

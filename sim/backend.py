@@ -39,10 +39,18 @@ from collections.abc import Callable
 
 import numpy as np
 
-from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, TerrainInfo, Telemetry, WheelCommand
+from backend.interface import (
+    Backend,
+    BackendHealth,
+    BackendStatus,
+    LinkState,
+    Telemetry,
+    TerrainInfo,
+    WheelCommand,
+)
 from description.terrain import terrain_info
-from sim.soils import Soil
 from sim.pacing import GIL_PAUSE, GIL_SLICE, SIM_TIMER_SLACK, set_thread_timer_slack
+from sim.soils import Soil
 from sim.world import DT, SimConfig, SimWorld
 
 log = logging.getLogger(__name__)

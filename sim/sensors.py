@@ -55,7 +55,7 @@ class SensorConfig:
         object.__setattr__(self, "steer_offset", offset)
 
     @classmethod
-    def ideal(cls) -> "SensorConfig":
+    def ideal(cls) -> SensorConfig:
         """No quantisation, no noise."""
         return cls(ticks_per_turn=None, velocity_unit=None)
 

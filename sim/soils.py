@@ -426,7 +426,7 @@ class SlipModel:
         eta, cohesion_force, tan_phi = self.grousers.thrust_factor, self.soil.cohesion * self.contact_area, self._tan_phi
         limits = [eta * (cohesion_force + n * tan_phi) for n in normals]
         if self.strength is not None and contact_xy is not None:
-            limits = [limit * g for limit, g in zip(limits, self.strength.at(contact_xy))]
+            limits = [limit * g for limit, g in zip(limits, self.strength.at(contact_xy), strict=False)]
         return demand / sum(limits)
 
     def slip(self, traction_ratio: float | np.ndarray) -> float | np.ndarray:

@@ -207,7 +207,7 @@ class SimWorld:
             raise
 
     # -- lifecycle ------------------------------------------------------------------------------
-    def __enter__(self) -> "SimWorld":
+    def __enter__(self) -> SimWorld:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -360,7 +360,7 @@ class SimWorld:
 
     def _apply_steer_goal(self) -> None:
         # setJointMotorControlArray has no maxVelocity: one call per joint to cap the servo rate.
-        for joint, goal in zip(self._steer_joints, self._steer_goal):
+        for joint, goal in zip(self._steer_joints, self._steer_goal, strict=False):
             p.setJointMotorControl2(
                 self.rover_id, joint, p.POSITION_CONTROL, targetPosition=float(goal), force=ARCHIMEDE_SERVO_TORQUE,
                 maxVelocity=self.geometry.max_steer_rate, positionGain=STEER_POSITION_GAIN,
@@ -392,7 +392,7 @@ class SimWorld:
         # the total is not: the model takes the rover's net drive force, shared in proportion to
         # each wheel's thrust limit (equal mobilisation, which identical wheels reach in steady
         # state). Inputs are low-pass filtered; the JH inverse of raw spikes would saturate.
-        net_torque = sum(t if g > 0.0 else -t for t, g in zip(self._torque.tolist(), goal) if g != 0.0)
+        net_torque = sum(t if g > 0.0 else -t for t, g in zip(self._torque.tolist(), goal, strict=False) if g != 0.0)
         alpha, filtered = self._alpha, self._normal_force
         for i, n in enumerate(normal):
             filtered[i] += alpha * (n - filtered[i])
@@ -407,7 +407,7 @@ class SimWorld:
         self._slip = np.array(slips)
         p.setJointMotorControlArray(
             self.rover_id, self._wheel_joints, p.VELOCITY_CONTROL,
-            targetVelocities=[g * (1.0 - s) for g, s in zip(goal, slips)], forces=self._torque_cap,
+            targetVelocities=[g * (1.0 - s) for g, s in zip(goal, slips, strict=False)], forces=self._torque_cap,
             physicsClientId=self._client,
         )
 

@@ -11,11 +11,11 @@ from typing import Annotated
 
 from fastapi import Depends, Header, HTTPException, Query, Request, status
 
-from control import ControlLoop, EStopLatched, UnknownEStop, UnreachableMode
-from control.lease import LeaseError
 from app.runtime import Runtime
 from app.settings import Settings
 from backend.interface import ArmRefused
+from control import ControlLoop, EStopLatched, UnknownEStop, UnreachableMode
+from control.lease import LeaseError
 
 #: An X-Client-Id header names a REST client in the lease (letters, digits, ._:- only).
 CLIENT_ID = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")

@@ -6,15 +6,15 @@ wheel order FL, FR, RL, RR, SI units, radians, counter-clockwise positive.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal, Union, get_args
+from typing import Annotated, Any, ClassVar, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from control import MAX_DRIVE_DURATION
 from app.settings import BackendName
-from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from backend.interface import WHEEL_NAMES, LinkState
 from backend.state import Phase
+from control import MAX_DRIVE_DURATION
+from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from description.terrain import PLANE_EXTENT
 from kinematics import DRIVE_MODES, POLICIES, Region
 from recording import NAME_PATTERN as _RECORDING_FILE_NAME
@@ -174,7 +174,7 @@ class ArmMsg(_TeleopIn):
 TELEOP_MESSAGES: tuple[type[_TeleopIn], ...] = (
     DriveMsg, TakeControlMsg, ReleaseControlMsg, ModeMsg, EStopMsg, EStopReleaseMsg, ArmMsg,
 )
-TeleopMsg = Annotated[Union[TELEOP_MESSAGES], Field(discriminator="type")]  # type: ignore[valid-type]
+TeleopMsg = Annotated[TELEOP_MESSAGES, Field(discriminator="type")]  # type: ignore[valid-type]
 
 
 def message_tag(model: type[_TeleopIn]) -> str:

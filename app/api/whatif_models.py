@@ -44,7 +44,7 @@ class GeometryIn(_In):
     ly: float = Field(ge=HALF_LENGTH_MIN, le=HALF_LENGTH_MAX, description="Half-track [m]: wheels at y = +-ly")
 
     @model_validator(mode="after")
-    def _ranges(self) -> "GeometryIn":
+    def _ranges(self) -> GeometryIn:
         check_steer_limits_deg(self.steer_limits_deg)  # its ValueError names the wheel: a 422
         return self
 

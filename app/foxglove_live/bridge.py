@@ -6,9 +6,9 @@ from __future__ import annotations
 import logging
 import socket
 
-from control import ControlLoop
 from app.guard import HostOriginGuard
 from app.settings import Settings
+from control import ControlLoop
 from kinematics import RoverGeometry
 
 from .feed import LiveFeed

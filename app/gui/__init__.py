@@ -13,8 +13,8 @@ Units: metres, radians, seconds in code; readouts show degrees where a person re
 
 from .events import call_port, source_of
 from .panel import PLOT_MAX_POINTS, RoverGui
-from .scene_panel import PICK_READOUT_LABEL, ScenePanel, SceneControls, format_pick, scene_controls
 from .readouts import format_pose, format_shadow, format_status, format_wheels
+from .scene_panel import PICK_READOUT_LABEL, SceneControls, ScenePanel, format_pick, scene_controls
 from .shadow import has_shadow, rover_reference, shadow_divergence, shadow_pose
 
 __all__ = [

@@ -24,8 +24,8 @@ import numpy as np
 import viser
 
 from app.port import ControlPort
+from backend.state import RoverState
 from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
-from backend.state import Phase, RoverState
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
 
 from .events import call_port, source_of

@@ -93,7 +93,7 @@ def format_wheels(state: RoverState) -> str:
         "| wheel | steer (goal) [°] | range [°] | speed (goal) [rad/s] |",
         "|---|---:|:---:|---:|",
     ]
-    for label, wheel in zip(WHEEL_LABELS, state.wheels):
+    for label, wheel in zip(WHEEL_LABELS, state.wheels, strict=False):
         near = min(wheel.steer - wheel.steer_min, wheel.steer_max - wheel.steer)
         flag = " ⚠ at limit" if near < STEER_LIMIT_WARN else ""
         low, high = math.degrees(wheel.steer_min), math.degrees(wheel.steer_max)

@@ -212,7 +212,7 @@ class ScenePanel:
         def _(_event) -> None:
             controls.set_follow(bool(follow.value))
 
-        toggles = zip(LAYERS, (show_odometry, show_truth, show_shadow, show_regions, show_wheels))
+        toggles = zip(LAYERS, (show_odometry, show_truth, show_shadow, show_regions, show_wheels), strict=False)
         for layer, box in toggles:
             box.on_update(lambda _e, layer=layer, box=box: controls.show(layer, bool(box.value)))
 

@@ -24,7 +24,13 @@ import viser
 
 from app.port import ControlPort
 from app.scene.whatif import WhatIfOverlay, whatif_shapes
-from app.whatif import HALF_LENGTH_MAX, HALF_LENGTH_MIN, STEER_BOUND_DEG, geometry_settings, whatif_geometry
+from app.whatif import (
+    HALF_LENGTH_MAX,
+    HALF_LENGTH_MIN,
+    STEER_BOUND_DEG,
+    geometry_settings,
+    whatif_geometry,
+)
 from backend.interface import WHEEL_NAMES
 from backend.state import RoverState
 from kinematics import DRIVE_MODES, RoverGeometry, min_turn_radii
@@ -58,7 +64,7 @@ def radii_table(edited: dict[str, float] | None, real: dict[str, float]) -> str:
 class _Tab:
     """One tab's sliders, numbers and overlay."""
 
-    def __init__(self, panel: "WhatIfPanel", client: viser.ClientHandle, order: float) -> None:
+    def __init__(self, panel: WhatIfPanel, client: viser.ClientHandle, order: float) -> None:
         self._panel = panel
         self._client = client
         self._lock = threading.Lock()
@@ -74,7 +80,7 @@ class _Tab:
             )
             self.show = gui.add_checkbox("Show what-if regions", initial_value=False)
             self.sliders: list[tuple[viser.GuiSliderHandle, viser.GuiSliderHandle]] = []
-            for name, (low, high) in zip(WHEEL_NAMES, limits_deg):
+            for name, (low, high) in zip(WHEEL_NAMES, limits_deg, strict=False):
                 low_slider = gui.add_slider(
                     f"{name.upper()} low [deg]", min=-STEER_BOUND_DEG, max=0.0, step=STEER_STEP_DEG, initial_value=round(low, 2)
                 )
@@ -122,7 +128,7 @@ class _Tab:
         self._loading = True
         try:
             with self._client.atomic():
-                for (low_slider, high_slider), (low, high) in zip(self.sliders, limits_deg):
+                for (low_slider, high_slider), (low, high) in zip(self.sliders, limits_deg, strict=False):
                     low_slider.value, high_slider.value = round(low, 2), round(high, 2)
                 self.lx.value, self.ly.value = round(lx, 4), round(ly, 4)
         finally:

@@ -44,7 +44,13 @@ its look are description.drawing and description.style, which Foxglove's SceneUp
 
 from description.drawing import annular_sector, axle_segments, region_parts, triangulate_polygon
 
-from .geometry import GroundFrame, heightfield_mesh, pick_icr, ray_plane_intersection, world_to_ground
+from .geometry import (
+    GroundFrame,
+    heightfield_mesh,
+    pick_icr,
+    ray_plane_intersection,
+    world_to_ground,
+)
 from .rover_scene import RoverScene
 
 __all__ = [

@@ -31,14 +31,14 @@ class GroundFrame:
     rotation: np.ndarray
 
     @classmethod
-    def planar(cls, x: float, y: float, yaw: float, z: float = 0.0) -> "GroundFrame":
+    def planar(cls, x: float, y: float, yaw: float, z: float = 0.0) -> GroundFrame:
         """A level ground frame at (x, y, z) [m] turned by yaw [rad] about +z."""
         c, s = math.cos(yaw), math.sin(yaw)
         rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         return cls(np.array([x, y, z], dtype=float), rotation)
 
     @classmethod
-    def from_pose(cls, origin: tuple[float, float, float], wxyz: tuple[float, ...]) -> "GroundFrame":
+    def from_pose(cls, origin: tuple[float, float, float], wxyz: tuple[float, ...]) -> GroundFrame:
         """The ground frame at origin [m] with orientation wxyz (unit quaternion)."""
         return cls(np.array(origin, dtype=float), matrix_from_quat(wxyz))
 

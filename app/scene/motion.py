@@ -27,11 +27,11 @@ import time
 import numpy as np
 import viser
 
-from control.inputs import twist_from_icr
-from control.prediction import PATH_POINTS
 from app.preview import preview_from_state
 from app.settings import Settings
 from backend.state import Phase, RoverState
+from control.inputs import twist_from_icr
+from control.prediction import PATH_POINTS
 from description.style import (
     LIFT_LINES,
     PREDICTED_COLOUR,

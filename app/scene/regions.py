@@ -11,7 +11,13 @@ import logging
 import viser
 
 from description.drawing import RegionLines, RegionMesh, RegionPart, region_parts
-from description.style import LIFT_LINES, REGION_COLOURS, REGION_LINE_THICKNESS, REGION_OPACITY, REGION_POINT_RADIUS
+from description.style import (
+    LIFT_LINES,
+    REGION_COLOURS,
+    REGION_LINE_THICKNESS,
+    REGION_OPACITY,
+    REGION_POINT_RADIUS,
+)
 from kinematics import RoverGeometry, check_mode
 
 log = logging.getLogger(__name__)

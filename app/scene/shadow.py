@@ -16,7 +16,12 @@ import viser
 
 from backend.interface import ShadowReport
 from backend.state import RoverState
-from description.style import SHADOW_AXES_LENGTH, SHADOW_COLOUR, SHADOW_GHOST_OPACITY, SHADOW_GHOST_WHEEL_WIDTH
+from description.style import (
+    SHADOW_AXES_LENGTH,
+    SHADOW_COLOUR,
+    SHADOW_GHOST_OPACITY,
+    SHADOW_GHOST_WHEEL_WIDTH,
+)
 from kinematics import RoverGeometry
 from kinematics.rotations import quat_from_rpy
 

@@ -17,7 +17,13 @@ import numpy as np
 import viser
 
 from backend.state import RoverState
-from description.style import LIFT_TRACES, ODOMETRY_TRACE_COLOUR, SHADOW_COLOUR, TRACE_THICKNESS, TRUTH_TRACE_COLOUR
+from description.style import (
+    LIFT_TRACES,
+    ODOMETRY_TRACE_COLOUR,
+    SHADOW_COLOUR,
+    TRACE_THICKNESS,
+    TRUTH_TRACE_COLOUR,
+)
 
 #: Trace sampling: a new point once the rover moved this far [m]; chunk size and bound [points].
 TRACE_MIN_SPACING = 0.01

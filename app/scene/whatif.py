@@ -16,10 +16,9 @@ import math
 import numpy as np
 import viser
 
-from kinematics import RoverGeometry, regions
-
 from description.drawing import REGION_EXTENT, annular_sector, lift, triangulate_polygon
 from description.style import LIFT_LINES, LIFT_REGIONS
+from kinematics import RoverGeometry, regions
 
 #: The overlay's node: below /regions, so it follows the rover ground plane.
 WHATIF_ROOT = "/regions/whatif"

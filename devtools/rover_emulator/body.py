@@ -41,7 +41,7 @@ class Body:
     steer_limits: np.ndarray
 
     @classmethod
-    def archimede(cls, wheel_set: str = "low_grousers") -> "Body":
+    def archimede(cls, wheel_set: str = "low_grousers") -> Body:
         """The paper's rover with one of its two wheel sets ("low_grousers", "high_grousers")."""
         if wheel_set not in WHEEL_RADIUS:
             raise ValueError(f"wheel_set must be one of {sorted(WHEEL_RADIUS)}, got {wheel_set!r}")

@@ -43,7 +43,8 @@ import logging
 import math
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
@@ -166,7 +167,7 @@ class Sent:
 class _Subscription:
     """rosbridge's message handlers: plain, throttled (drops), or queued (keeps the newest)."""
 
-    def __init__(self, client: "_Client", topic: str, throttle_ms: int, queue_length: int, wire_topic: str) -> None:
+    def __init__(self, client: _Client, topic: str, throttle_ms: int, queue_length: int, wire_topic: str) -> None:
         self.client = client
         self.topic = topic
         #: The topic as the client spelled it: rosbridge's outgoing publish ops carry that string.
@@ -208,7 +209,7 @@ class _Subscription:
 class _Client:
     """One WebSocket client of the emulated rosbridge."""
 
-    def __init__(self, server: "_Bridge", ws: ServerConnection, conn: int) -> None:
+    def __init__(self, server: _Bridge, ws: ServerConnection, conn: int) -> None:
         self.server = server
         self.ws = ws
         self.conn = conn
@@ -252,7 +253,7 @@ class _Client:
 class _Bridge:
     """The rosbridge side: topic graph, clients, op handling."""
 
-    def __init__(self, emulator: "RosbridgeEmulator") -> None:
+    def __init__(self, emulator: RosbridgeEmulator) -> None:
         self.emulator = emulator
         self.cfg = emulator.config
         self.clients: dict[int, _Client] = {}
@@ -480,7 +481,7 @@ class RosbridgeEmulator:
                 async with asyncio.timeout(2.0):
                     await self._server.wait_closed()
 
-    def start(self) -> "RosbridgeEmulator":
+    def start(self) -> RosbridgeEmulator:
         """Run on a background thread; returns once the port is open."""
         if self._thread is not None:
             return self
@@ -519,7 +520,7 @@ class RosbridgeEmulator:
         self._thread.join(5.0)
         self._thread = None
 
-    def __enter__(self) -> "RosbridgeEmulator":
+    def __enter__(self) -> RosbridgeEmulator:
         return self.start()
 
     def __exit__(self, *_: Any) -> None:

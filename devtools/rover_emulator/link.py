@@ -139,7 +139,7 @@ class _Pipe:
 
 
 class _Session:
-    def __init__(self, link: "FaultyLink", client: tuple[asyncio.StreamReader, asyncio.StreamWriter]) -> None:
+    def __init__(self, link: FaultyLink, client: tuple[asyncio.StreamReader, asyncio.StreamWriter]) -> None:
         self.link = link
         self.client_reader, self.client_writer = client
         self.upstream_writer: asyncio.StreamWriter | None = None

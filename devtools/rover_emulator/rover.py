@@ -79,7 +79,7 @@ def node_inverse(twist: np.ndarray, geometry: Body, seed: np.ndarray) -> tuple[n
     fits; a wheel at rest keeps its seed angle. No mode, no projection."""
     vx, vy, wz = (float(v) for v in twist)
     steer, speed = seed.astype(float).copy(), np.zeros(4)
-    for i, ((x, y), (low, high)) in enumerate(zip(geometry.wheel_positions, geometry.steer_limits)):
+    for i, ((x, y), (low, high)) in enumerate(zip(geometry.wheel_positions, geometry.steer_limits, strict=False)):
         ux, uy = vx - wz * y, vy + wz * x
         magnitude = math.hypot(ux, uy)
         if magnitude < STILL_WHEEL_SPEED:
@@ -96,7 +96,7 @@ def rigid_forward(steer: np.ndarray, speed: np.ndarray, geometry: Body) -> np.nd
     """Measured steering (4,) [rad] and wheel speeds (4,) [rad/s] -> the least-squares body
     twist [vx, vy, wz] of the eight rolling equations (v_i = (vx - wz y_i, vy + wz x_i))."""
     rows, rhs = [], []
-    for (x, y), delta, omega in zip(geometry.wheel_positions, steer, speed):
+    for (x, y), delta, omega in zip(geometry.wheel_positions, steer, speed, strict=False):
         rolled = omega * geometry.wheel_radius
         rows += [[1.0, 0.0, -y], [0.0, 1.0, x]]
         rhs += [rolled * math.cos(delta), rolled * math.sin(delta)]
@@ -287,7 +287,7 @@ class OnboardKinematics:
 def servo_goals_msg(steer: np.ndarray, speed: np.ndarray, header: dict[str, Any]) -> dict[str, Any]:
     """Project-order steering [rad] and wheel speeds [rad/s] -> Dynamixel_parameters1 (the node's)."""
     msg: dict[str, Any] = {"header": header}
-    for (_, ours), speed_field, steer_field in zip(AUTHORS_ORDER, SPEED_FIELDS, STEER_FIELDS):
+    for (_, ours), speed_field, steer_field in zip(AUTHORS_ORDER, SPEED_FIELDS, STEER_FIELDS, strict=False):
         msg[speed_field] = float(speed[ours])
         msg[steer_field] = float(steer[ours])
         msg[speed_field.replace("Primary", "Secondary")] = 0.0
@@ -298,7 +298,7 @@ def servo_goals_msg(steer: np.ndarray, speed: np.ndarray, header: dict[str, Any]
 def parse_servo_goals(msg: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """A (schema-filled) Dynamixel_parameters1 -> project-order (steer [rad], speed [rad/s])."""
     steer, speed = np.zeros(4), np.zeros(4)
-    for (_, ours), speed_field, steer_field in zip(AUTHORS_ORDER, SPEED_FIELDS, STEER_FIELDS):
+    for (_, ours), speed_field, steer_field in zip(AUTHORS_ORDER, SPEED_FIELDS, STEER_FIELDS, strict=False):
         speed[ours] = msg[speed_field]
         steer[ours] = msg[steer_field]
     return steer, speed
@@ -307,7 +307,7 @@ def parse_servo_goals(msg: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
 class FakeRover:
     """A four-wheel-steering rover behind the emulated rosbridge (see the module docstring)."""
 
-    def __init__(self, emulator: "RosbridgeEmulator", bridge: "_Bridge") -> None:
+    def __init__(self, emulator: RosbridgeEmulator, bridge: _Bridge) -> None:
         self.emulator = emulator
         self.cfg: EmulatorConfig = emulator.config
         cfg = self.cfg

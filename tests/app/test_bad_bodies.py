@@ -31,7 +31,7 @@ def unchanged(srv) -> None:
 
 @pytest.mark.parametrize(("method", "path", "field"), ROUTES, ids=ROUTE_IDS)
 def test_a_lone_surrogate_is_a_422_naming_the_field(srv, method, path, field):
-    body = '{"%s": "\\ud800"}' % field  # the escape itself, as a client would send it
+    body = '{"' + field + '": "\\ud800"}'  # the escape itself, as a client would send it
     with srv.client() as http:
         response = http.request(method, path, content=body.encode(), headers={"content-type": "application/json"})
     assert response.status_code == 422, response.text

@@ -30,8 +30,8 @@ import websockets.sync.client
 from mcap_ros2._dynamic import generate_dynamic
 from websockets.exceptions import InvalidStatus
 
-from description.drawing import RegionMesh, region_parts
 from app.whatif import whatif_geometry
+from description.drawing import RegionMesh, region_parts
 from description.robot import generate_urdf
 from kinematics import RoverGeometry
 from recording.schemas import channel_specs

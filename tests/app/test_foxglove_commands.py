@@ -9,9 +9,9 @@ import struct
 
 import pytest
 
-from control import EStopLatched
 from app.foxglove_live.commands import CommandSession, twist_from_cdr, twist_from_json
 from app.foxglove_live.relay import parse_frame, with_client_publish
+from control import EStopLatched
 from control.lease import LeaseError
 
 

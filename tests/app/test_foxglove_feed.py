@@ -94,7 +94,7 @@ def test_a_live_message_decodes_with_its_advertised_schema_to_the_state(feed, to
     if topic == "/archimede/drive":
         assert (decoded["mode"], decoded["policy"], decoded["phase"]) == (state.mode, state.policy, state.phase)
     elif topic == "/archimede/joint_states":
-        by_name = dict(zip(decoded.name, decoded.position))
+        by_name = dict(zip(decoded.name, decoded.position, strict=False))
         steer = [by_name[name] for name in decoded.name if "steer" in name]
         assert steer == pytest.approx([w.steer for w in state.wheels], abs=1e-12)
         assert len(decoded.name) == len(decoded.position) >= 8

@@ -14,12 +14,18 @@ import math
 import numpy as np
 import pytest
 
-from control import ControlLoop
-
-from control.config import ControlConfig
 from app.settings import Settings
 from backend.delay import DelayedBackend
-from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, Telemetry, WheelCommand
+from backend.interface import (
+    Backend,
+    BackendHealth,
+    BackendStatus,
+    LinkState,
+    Telemetry,
+    WheelCommand,
+)
+from control import ControlLoop
+from control.config import ControlConfig
 from sim.soil_file import soil_values
 from sim.soils import SOILS
 from sim.world import DT, SimConfig, SimWorld
@@ -173,11 +179,11 @@ def test_commands_and_telemetry_take_the_delay_each_way(lockstep):
     moving = next(c for c in lockstep.sim.received if np.any(c.wheel_speed))
     # The first moving command reaches the rover a delay after the loop made it (re-stamped on
     # arrival), and the loop sees the rover move a further delay later.
-    sent_at = next(t for t, s in zip(lockstep.clocks, lockstep.states) if np.any([w.speed_goal for w in s.wheels]))
+    sent_at = next(t for t, s in zip(lockstep.clocks, lockstep.states, strict=False) if np.any([w.speed_goal for w in s.wheels]))
     assert sent_at >= asked_at
     assert moving.stamp == pytest.approx(sent_at + DELAY, abs=1e-9)
     seen_at = next(
-        t for t, s in zip(lockstep.clocks, lockstep.states) if s.truth_pose is not None and math.hypot(*s.truth_pose[:2]) > 1e-3
+        t for t, s in zip(lockstep.clocks, lockstep.states, strict=False) if s.truth_pose is not None and math.hypot(*s.truth_pose[:2]) > 1e-3
     )
     assert seen_at >= moving.stamp + DELAY
     assert lockstep.link.health().link_delay == DELAY

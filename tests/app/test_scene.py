@@ -23,14 +23,14 @@ import websockets.sync.client
 import zstandard
 
 import sim
-from control import ControlLoop
 from app.gui import PLOT_MAX_POINTS, RoverGui, ScenePanel, format_pick, format_status, format_wheels
 from app.scene import RoverScene
 from app.scene import camera as camera_module
 from app.scene.rover_model import RoverModel
 from app.scene.rover_scene import POSE_TOLERANCE
-from control.config import ControlConfig
 from backend.state import Phase, RoverState, WheelState
+from control import ControlLoop
+from control.config import ControlConfig
 from description.robot import urdf_path
 from kinematics import DRIVE_MODES, POLICIES, RoverGeometry
 
@@ -213,7 +213,7 @@ def make_state(
 ) -> RoverState:
     wheels = tuple(
         WheelState(name, s, s, v, v, 0.0, float(lim[0]), float(lim[1]))
-        for name, s, v, lim in zip(("fl", "fr", "rl", "rr"), steer, speed, STEER_LIMITS)
+        for name, s, v, lim in zip(("fl", "fr", "rl", "rr"), steer, speed, STEER_LIMITS, strict=False)
     )
     return RoverState(
         time=0.0,
@@ -405,7 +405,7 @@ def test_joint_frames_posed_in_closed_form_match_viser_urdf(server):
         assert model.joints.update(cfg) == joints
         ours = [(h.wxyz.copy(), h.position.copy()) for h in handles]
         model.urdf.update_cfg(cfg)
-        for (wxyz, position), handle in zip(ours, handles):
+        for (wxyz, position), handle in zip(ours, handles, strict=False):
             assert abs(float(np.dot(wxyz, handle.wxyz))) == pytest.approx(1.0, abs=1e-9)  # q and -q agree
             assert np.allclose(position, handle.position, atol=1e-12)
     # Only the joints that moved are sent again.

@@ -19,6 +19,7 @@ from app.gui import RoverGui, format_shadow, shadow_divergence, shadow_pose
 from app.scene import RoverScene
 from description.robot import urdf_path
 from kinematics import RoverGeometry
+
 # The scene fixtures are test_scene's own (a viser server, a RoverScene on a FakePort, a mirror
 # client), imported so that pytest finds them here too.
 from tests.app.test_scene import FakePort, SceneMirror, client, make_state, port, scene, server  # noqa: F401

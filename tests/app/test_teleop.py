@@ -168,11 +168,11 @@ def test_a_press_racing_a_release_of_the_earlier_press_stays_latched(srv):
         for round_index in range(SERVER_RACES):
             answers = {}
 
-            def press() -> None:
+            def press(answers=answers) -> None:
                 barrier.wait()
                 answers["press"] = presser.post("api/estop")
 
-            def release(seen=seen) -> None:
+            def release(seen=seen, answers=answers) -> None:
                 barrier.wait()
                 answers["release"] = releaser.post("api/estop/release", params={"generation": seen})
 

@@ -38,7 +38,7 @@ def test_the_archimede_itself_gives_what_get_regions_gives(srv):
             assert mine.keys() == real.model_dump().keys()
             assert mine["mode"] == real.mode and len(mine["polygons"]) == len(real.polygons)
             assert len(mine["segments"]) == len(real.segments) and mine["points"] == real.points
-            for got, want in zip(what_if.segments, real.segments):
+            for got, want in zip(what_if.segments, real.segments, strict=False):
                 assert sum(got, []) == pytest.approx(sum(want, []), abs=1e-6)
         radii = what_if.min_turn_radius_m
         assert radii["symmetric_ackermann"] == pytest.approx(0.7621, abs=1e-4)

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from backend.delay import MAX_DELAY, DelayedBackend
-from backend.interface import Backend, BackendHealth, BackendStatus, LinkState, Telemetry, WheelCommand
+from backend.interface import (
+    Backend,
+    BackendHealth,
+    BackendStatus,
+    LinkState,
+    Telemetry,
+    WheelCommand,
+)
 
 
 class Clock:

@@ -5,9 +5,20 @@ from __future__ import annotations
 
 import math
 
-from backend.interface import BackendHealth, BackendStatus, LinkState, Pose3D, ShadowReport, TerrainInfo
+from backend.interface import (
+    BackendHealth,
+    BackendStatus,
+    LinkState,
+    Pose3D,
+    ShadowReport,
+)
 from backend.report import NOT_STARTED, published_details, published_status, status_facts
-from description.terrain import HeightfieldTerrain, InclineTerrain, heightfield_from_info, terrain_info
+from description.terrain import (
+    HeightfieldTerrain,
+    InclineTerrain,
+    heightfield_from_info,
+    terrain_info,
+)
 
 HEALTH = BackendHealth("rover+shadow", LinkState.CONNECTED, healthy=True, armed=False, requires_arming=True, message="ok")
 

@@ -27,7 +27,7 @@ def test_the_key_mapping_follows_each_modes_inputs(page, teleop_server):
         info["modes"],
     )
     turning = set()
-    for (name, axes), mode in zip(mapped, info["modes"]):
+    for (name, axes), mode in zip(mapped, info["modes"], strict=False):
         inputs = set(mode["inputs"])
         turns = {"vx", "wz"} <= inputs and "vy" not in inputs  # the oracle, from the server's facts
         w, s, a, d, left, right, q, e, x = axes
@@ -50,7 +50,7 @@ def test_the_joystick_and_gamepad_sideways_axis_turns_where_the_keys_do(page, te
         }""",
         info["modes"],
     )
-    for (name, axes), mode in zip(fitted, info["modes"]):
+    for (name, axes), mode in zip(fitted, info["modes"], strict=False):
         inputs = set(mode["inputs"])
         if {"vx", "wz"} <= inputs and "vy" not in inputs:
             assert axes == {"vx": 0.5, "vy": 0, "wz": -0.25}, name  # left (+vy) adds a left turn

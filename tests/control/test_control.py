@@ -16,14 +16,14 @@ from pydantic import ValidationError
 
 import sim
 from app.api.models import RoverStateOut
+from app.serialize import state_to_dict
+from app.settings import Settings
+from backend.interface import Backend, SteeringCommand
+from backend.state import Phase, RoverState
 from control import ArmRefused, ControlLoop, EStopLatched, twist_from_icr
 from control.config import ControlConfig
 from control.lease import Lease, LeaseError
-from app.serialize import state_to_dict
-from app.settings import Settings
 from control.traces import TraceBuffer
-from backend.interface import Backend, SteeringCommand
-from backend.state import Phase, RoverState
 from kinematics import RoverGeometry
 
 DEADLINE = 20.0
@@ -208,7 +208,7 @@ def test_tick_hooks_get_each_tick_once_and_a_failing_hook_is_dropped(loop, caplo
     assert len(failures) == 1 and failures[0].exc_info is not None
     assert loop.remove_tick_hook(broken) is False  # already removed
     times = [state.time for state in seen]
-    assert all(b > a for a, b in zip(times, times[1:]))  # one call per tick, in order
+    assert all(b > a for a, b in zip(times, times[1:], strict=False))  # one call per tick, in order
     assert loop.diagnostics()["errors"] == 0 and loop.running
 
     assert loop.remove_tick_hook(seen.append) is True
@@ -238,7 +238,7 @@ def test_a_tick_hook_that_is_not_wanted_is_skipped(loop):
     assert seen == []  # the recorder between recordings: no call
     wanted[0] = True
     wait_for(loop, lambda s: len(seen) > 3)
-    assert all(b.time > a.time for a, b in zip(seen, seen[1:]))
+    assert all(b.time > a.time for a, b in zip(seen, seen[1:], strict=False))
 
 
 def test_commands_carry_the_mode_their_goals_belong_to(loop, backend):

@@ -24,10 +24,10 @@ import time
 import numpy as np
 import pytest
 
-from control import ArmRefused, ControlLoop, EStopLatched
-from control.lease import LeaseError
-from control.config import ControlConfig
 from backend.interface import Backend, BackendStatus, LinkState, Telemetry
+from control import ArmRefused, ControlLoop, EStopLatched
+from control.config import ControlConfig
+from control.lease import LeaseError
 from kinematics import RoverGeometry
 
 GEOMETRY = RoverGeometry.archimede()

@@ -11,7 +11,12 @@ import yourdfpy
 from backend.interface import WHEEL_NAMES
 from description.robot import LEG_DROP, WHEEL_SETS, generate_urdf, urdf_path
 from kinematics import RoverGeometry
-from kinematics.geometry import ARCHIMEDE_BODY_MASS, ARCHIMEDE_LEG_MASS, ARCHIMEDE_SERVO_SPEED, ARCHIMEDE_SERVO_TORQUE
+from kinematics.geometry import (
+    ARCHIMEDE_BODY_MASS,
+    ARCHIMEDE_LEG_MASS,
+    ARCHIMEDE_SERVO_SPEED,
+    ARCHIMEDE_SERVO_TORQUE,
+)
 
 WHEEL_SET_PARAMS = pytest.mark.parametrize("wheel_set", WHEEL_SETS)
 

@@ -14,7 +14,7 @@ import pytest
 from app.cli import main as archimede
 from experiments.calibration import CalibrationError, calibrate, recorded_run
 from experiments.executor import Executor
-from experiments.scenario_recording import scenario_states, scenario_meta
+from experiments.scenario_recording import scenario_meta, scenario_states
 from experiments.scenarios import run_scenario
 from recording import SessionRecorder
 from sim.soil_file import load_soil_file, soil_toml

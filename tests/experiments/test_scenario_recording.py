@@ -13,8 +13,8 @@ from app.cli import main as archimede
 from description.terrain import InclineTerrain
 from experiments.gap import reality_gap
 from experiments.runs import RunSeries, compute_metrics
-from experiments.scenarios import run_scenario
 from experiments.scenario_recording import write_scenario_recording
+from experiments.scenarios import run_scenario
 from recording import list_recordings, read_recording
 from sim.soil_file import load_soil_file, soil_toml, soil_values
 from sim.soils import SOILS

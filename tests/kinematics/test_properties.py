@@ -46,7 +46,7 @@ def wheels_can_steer(twist) -> bool:
     """The definition of S+ (ROVER_MODEL.md section 4), written apart from kinematics: every
     wheel's contact velocity v_i = (vx - wz y_i, vy + wz x_i) points, modulo pi, inside its range."""
     vx, vy, wz = twist
-    for (x, y), (low, high) in zip(G.wheel_positions, G.steer_limits):
+    for (x, y), (low, high) in zip(G.wheel_positions, G.steer_limits, strict=False):
         u, v = vx - wz * y, vy + wz * x
         if math.hypot(u, v) < ORACLE_ZERO:
             continue  # the ICR on the wheel: any angle realises it
@@ -178,7 +178,7 @@ def oracle_s_plus(points, margin=-ORACLE_ANGLE_SLACK):
     angle or its opposite (k pi). margin > 0 asks for the interior, < 0 closes the set."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     ok = np.ones(len(p), dtype=bool)
-    for (wx, wy), (low, high) in zip(ORACLE_WHEELS, ORACLE_LIMITS):
+    for (wx, wy), (low, high) in zip(ORACLE_WHEELS, ORACLE_LIMITS, strict=False):
         dx, dy = p[:, 0] - wx, p[:, 1] - wy
         angle = np.arctan2(-dx, dy)
         fits = np.zeros(len(p), dtype=bool)

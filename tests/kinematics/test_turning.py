@@ -8,7 +8,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kinematics import DRIVE_MODES, RoverGeometry, admissible, min_turn_radii, min_turn_radius, regions, unreachable_mode_problem
+from kinematics import (
+    DRIVE_MODES,
+    RoverGeometry,
+    admissible,
+    min_turn_radii,
+    min_turn_radius,
+    regions,
+    unreachable_mode_problem,
+)
 
 LX, LY = 0.360, 0.2215
 #: The what-if bounds of the half-wheelbase and half-track [m] (app.whatif).

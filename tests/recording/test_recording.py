@@ -201,7 +201,7 @@ def test_standard_channels_decode_as_ros2_messages(tmp_path, make_state):
 
     truth_states = [s for s in states if s.truth_pose is not None]
     assert len(decoded["/archimede/pose/truth"]) == len(truth_states)
-    for message, state in zip(decoded["/archimede/pose/truth"], truth_states):
+    for message, state in zip(decoded["/archimede/pose/truth"], truth_states, strict=False):
         x, y, z, roll, pitch, yaw = state.truth_pose
         p, q = message.pose.position, message.pose.orientation
         assert (p.x, p.y, p.z) == (x, y, z) and message.header.frame_id == "world"
@@ -272,7 +272,7 @@ def test_pose_orientations_on_random_angles_are_the_old_formulas_to_the_bit(tmp_
         reader = make_reader(handle, decoder_factories=[DecoderFactory()])
         poses = [m for *_, m in reader.iter_decoded_messages(topics=["/archimede/pose/truth"])]
     assert len(poses) == len(states)
-    for message, rpy in zip(poses, angles):
+    for message, rpy in zip(poses, angles, strict=False):
         q = message.pose.orientation
         assert (q.x, q.y, q.z, q.w) == _old_quaternion_from_rpy(*map(float, rpy))
 

@@ -79,7 +79,7 @@ def test_a_recording_holds_the_mode_s_regions_and_the_ticks_overlays(tmp_path):
             assert icr_balls == [icr for icr in (finite_icr(state.icr_commanded), projected) if icr is not None]
     assert modes_seen == {"symmetric_ackermann", "general_ackermann"}
     # Each mode change is drawn at the very tick it happens.
-    changes = [s.time for prev, s in zip(states, states[1:]) if s.mode != prev.mode]
+    changes = [s.time for prev, s in zip(states, states[1:], strict=False) if s.mode != prev.mode]
     drawn = {t for t, entities in pictures if "regions" in entities}
     assert changes and set(changes) <= drawn
     # The overlays change every tick here, yet are written at most at the viser scene's rate.

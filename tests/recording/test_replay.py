@@ -166,8 +166,8 @@ def test_replay_feeds_the_live_scene(recording):
     import viser
 
     from app.scene import RoverScene
-    from kinematics import RoverGeometry
     from description.robot import urdf_path
+    from kinematics import RoverGeometry
 
     path, states = recording
     replay = Replay.open(path, clock=FakeClock())
@@ -256,8 +256,8 @@ def test_the_scene_port_refuses_a_release_that_names_no_press(live_loop):
 
 
 def test_the_scene_port_passes_the_tab_source_so_the_lease_is_checked(live_loop):
-    from control.lease import LeaseError
     from app.runtime import PortSwitch
+    from control.lease import LeaseError
 
     port = PortSwitch(live_loop)
     live_loop.take_control("ws:7")

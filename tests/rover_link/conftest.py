@@ -6,7 +6,8 @@ from __future__ import annotations
 import threading
 import time
 import types
-from typing import Any, Callable, Iterator, TypeVar
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
 
 import numpy as np
 import pytest
@@ -141,7 +142,7 @@ class Driver:
             self.backend.send(WheelCommand(steer, speed, twist, mode, time.monotonic()))
             self._stop.wait(self.period)  # the control loop's own rate
 
-    def __enter__(self) -> "Driver":
+    def __enter__(self) -> Driver:
         self._thread.start()
         return self
 

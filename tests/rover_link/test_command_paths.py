@@ -122,7 +122,7 @@ def test_emulated_steering_never_outruns_the_servo_rate(make_emulator, make_back
     with kit.Driver(backend, twist=(0.0, 0.0, 0.0), mode="in_place", steer=goal):
         track.until(kit, lambda s: np.allclose(s.steer, goal, atol=1e-9), "the wheels at the in-place angles")
     rate = EmulatorConfig().steer_rate
-    for before, after in zip(track.snaps, track.snaps[1:]):
+    for before, after in zip(track.snaps, track.snaps[1:], strict=False):
         step = np.max(np.abs(np.subtract(after.steer, before.steer)))
         assert step <= rate * (after.stepped_at - before.stepped_at) + 1e-9
     assert not any(s.moving for s in track.snaps)  # zero speeds: turned on the spot
@@ -193,7 +193,8 @@ def test_mode_switch_ramps_down_stops_calls_the_service_then_moves_in_the_new_mo
         for scale in ramp[1:]:  # the old mode's deceleration, as the control loop sends it
             driver.set(ARC * scale)
             kit.wait_until(
-                lambda: np.allclose(kit.twist_of(emulator.commands()[-1].msg), ARC * scale), what=f"ramp {scale}"
+                lambda scale=scale: np.allclose(kit.twist_of(emulator.commands()[-1].msg), ARC * scale),
+                what=f"ramp {scale}",
             )
         at_switch = emulator.rover()
         driver.set((0.0, 0.0, 0.3), mode="in_place")  # the first goals of the new mode, rover still rolling

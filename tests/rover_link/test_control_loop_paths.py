@@ -16,10 +16,10 @@ import types
 import numpy as np
 import pytest
 
-from control import ControlLoop
-from control.config import ControlConfig
 from backend.interface import LinkState, SteeringCommand
 from backend.state import Phase
+from control import ControlLoop
+from control.config import ControlConfig
 from kinematics import RoverGeometry, solve
 
 GEOMETRY = RoverGeometry.archimede()

@@ -11,7 +11,8 @@ import asyncio
 import math
 import threading
 import time
-from typing import Any, Callable, Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -178,7 +179,7 @@ def test_forward_twist_moves_the_rover_and_right_drive_joints_read_negative(emul
         return next((m for m in reversed(inbox.snapshot()) if any(abs(v) > 0 for v in m["velocity"])), None)
 
     msg = kit.wait_until(driving_sample, what="joint_states while driving")
-    velocity = dict(zip(msg["name"], msg["velocity"]))
+    velocity = dict(zip(msg["name"], msg["velocity"], strict=False))
     assert velocity["Archimede_fl_drive_joint"] > 0 and velocity["Archimede_bl_drive_joint"] > 0
     assert velocity["Archimede_fr_drive_joint"] < 0 and velocity["Archimede_br_drive_joint"] < 0
 

@@ -64,7 +64,7 @@ def test_each_mode_change_calls_the_service_with_the_rovers_name(emulator, make_
     with kit.Driver(backend, twist=(0.1, 0.0, 0.05), mode=next(iter(DRIVE_MODES))) as driver:
         for name, mode in DRIVE_MODES.items():
             driver.set({"in_place": (0.0, 0.0, 0.2), "lateral": (0.0, 0.1, 0.0)}.get(name, (0.1, 0.0, 0.05)), name)
-            kit.wait_until(lambda: emulator.rover().mode == mode.ros_name, what=f"rover in {mode.ros_name}")
+            kit.wait_until(lambda mode=mode: emulator.rover().mode == mode.ros_name, what=f"rover in {mode.ros_name}")
     names = [c.msg["requested_kinematic_mode"] for c in emulator.received("call_service")]
     assert names == [m.ros_name for m in DRIVE_MODES.values()]
 

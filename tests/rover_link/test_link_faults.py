@@ -23,8 +23,8 @@ import pytest
 
 from backend.interface import LinkState
 from devtools.rover_emulator import CORRUPTIONS
-from rover_link.messages import JointMap, MessageError
 from rover_link.config import JointsConfig
+from rover_link.messages import JointMap, MessageError
 
 ESTOP = "/Archimede/estop"
 

@@ -7,6 +7,7 @@ neither goes stale early nor drives on late. Waits are on published telemetry
 broken backend fails the test instead of hanging it.
 """
 
+import dataclasses
 import math
 import threading
 import time
@@ -14,9 +15,14 @@ import time
 import numpy as np
 import pytest
 
-import dataclasses
-
-from backend.interface import BackendHealth, BackendStatus, LinkState, Telemetry, TerrainInfo, WheelCommand
+from backend.interface import (
+    BackendHealth,
+    BackendStatus,
+    LinkState,
+    Telemetry,
+    TerrainInfo,
+    WheelCommand,
+)
 from backend.report import published_details
 from sim import make_backend
 from sim.backend import SimBackend

@@ -52,7 +52,7 @@ def test_s_path_and_square_go_through_stop_resteer_confirm_drive(flat_results):
         assert result.metrics["resteers"] == resteers
         phases = result.series["phase"]
         # Order of phase changes: ... drive -> stopping -> resteer -> confirm -> drive ...
-        changes = [phases[0]] + [b for a, b in zip(phases[:-1], phases[1:]) if a != b]
+        changes = [phases[0]] + [b for a, b in zip(phases[:-1], phases[1:], strict=False) if a != b]
         text = " ".join(changes)
         assert text.count("stopping resteer confirm drive") + text.count("idle resteer confirm drive") >= resteers
         # While re-steering, no wheel is commanded to roll.
@@ -77,7 +77,7 @@ def test_loose_soil_slip_rises_with_slope_and_is_large_at_20_deg(loose_sweep):
     for setup in ("A", "B"):
         rows = sorted((r for r in loose_sweep.table if r["setup"] == setup), key=lambda r: r["slope_deg"])
         medians = [r["slip_median_pct"] for r in rows]
-        assert all(b > a + 1.0 for a, b in zip(medians, medians[1:])), medians
+        assert all(b > a + 1.0 for a, b in zip(medians, medians[1:], strict=False)), medians
         assert medians[-1] > 20.0
 
 

@@ -9,7 +9,16 @@ import pytest
 
 from description.robot import WHEEL_WIDTH
 from description.terrain import HeightfieldTerrain, InclineTerrain
-from sim.soils import GROUSERS, MAX_SLIP, SETUPS, SOILS, SlipModel, StrengthField, janosi_hanamoto, resolve_ground
+from sim.soils import (
+    GROUSERS,
+    MAX_SLIP,
+    SETUPS,
+    SOILS,
+    SlipModel,
+    StrengthField,
+    janosi_hanamoto,
+    resolve_ground,
+)
 from sim.terrain import build_terrain
 
 

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.sensors import SensorConfig
 from description.terrain import HeightfieldTerrain, InclineTerrain
+from sim.sensors import SensorConfig
 from sim.world import DT, HEIGHTFIELD_SOLVER_ITERATIONS, SOLVER_ITERATIONS, SimConfig, SimWorld
 
 #: Slack on the steering range the physics may show at the limit stop [rad].
@@ -40,7 +40,7 @@ def test_same_commands_at_same_steps_give_identical_results_fresh_and_after_rese
         b = _schedule(second)
         first.reset()
         c = _schedule(first)
-    for x, y, z in zip(a, b, c):
+    for x, y, z in zip(a, b, c, strict=False):
         assert np.array_equal(x, y)
         assert np.array_equal(x, z)
     assert np.linalg.norm(a[-1][:2] - a[0][:2]) > 0.1  # it did move

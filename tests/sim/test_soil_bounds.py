@@ -13,7 +13,16 @@ from hypothesis import strategies as st
 from description.robot import WHEEL_WIDTH
 from experiments.calibration import FITTABLE, CalibrationError, calibrate
 from kinematics.geometry import ARCHIMEDE_WHEEL_RADIUS
-from sim.soils import GROUSERS, MAX_SLIP, MIN_NORMAL_FORCE, SOIL_PARAMETERS, SOILS, SlipModel, Soil, soil_value_problem
+from sim.soils import (
+    GROUSERS,
+    MAX_SLIP,
+    MIN_NORMAL_FORCE,
+    SOIL_PARAMETERS,
+    SOILS,
+    SlipModel,
+    Soil,
+    soil_value_problem,
+)
 from sim.world import SimConfig, SimWorld
 
 TEPHRA = SOILS["tephra"]

@@ -21,8 +21,8 @@ from fastapi import APIRouter, HTTPException, Path, status
 from fastapi.responses import FileResponse
 
 from app.analysis_worker import AnalysisFailed, Report, WorkerLost
-from app.api.deps import RuntimeDep
 from app.api.busy import BUSY
+from app.api.deps import RuntimeDep
 from app.api.models import ErrorOut
 from app.api.routes.recordings import NAME_ERRORS, PREFIX, RecordingName, recording_path
 

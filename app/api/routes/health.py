@@ -8,8 +8,8 @@ from fastapi import APIRouter, Query, Request
 
 from app.api.deps import Control, RuntimeDep, SettingsDep
 from app.api.models import DiagnosticsOut, DriveModeOut, HealthOut, InfoOut, SpeedLimitsOut
-from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from backend.state import Phase
+from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE
 from kinematics import DRIVE_MODES, POLICIES
 
 router = APIRouter(prefix="/api", tags=["health"])

@@ -9,9 +9,17 @@ from typing import Annotated
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, status
 
-from app.api.deps import Control
 from app.api.busy import BUSY
-from app.api.models import DriveModeName, PointOut, RegionPolygonOut, RegionsOut, SolveIn, SolveOut, TwistOut
+from app.api.deps import Control
+from app.api.models import (
+    DriveModeName,
+    PointOut,
+    RegionPolygonOut,
+    RegionsOut,
+    SolveIn,
+    SolveOut,
+    TwistOut,
+)
 from control.config import API_MAX_LINEAR_SPEED
 from kinematics import Region, Regions, RoverGeometry, regions, solve
 

@@ -7,8 +7,8 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, status
 
-from app.api.deps import Control, SettingsDep
 from app.api.busy import BUSY
+from app.api.deps import Control, SettingsDep
 from app.api.models import DISC_RULE, DriveModeName, PreviewOut, TwistOut
 from app.preview import preview_from_state
 from control.config import API_MAX_LINEAR_SPEED, API_MAX_YAW_RATE

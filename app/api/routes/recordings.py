@@ -17,7 +17,12 @@ from fastapi.responses import FileResponse
 
 from app.api.deps import Driver, RuntimeDep
 from app.api.models import RECORDING_NAME_PATTERN, ErrorOut
-from app.api.recording_models import RecordingInfoOut, RecorderStatusOut, RecordingsOut, RecordingStartIn
+from app.api.recording_models import (
+    RecorderStatusOut,
+    RecordingInfoOut,
+    RecordingsOut,
+    RecordingStartIn,
+)
 from recording import RecordingError, RecordingInfo
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, status
 
-from app.api.deps import Driver, RuntimeDep
 from app.analysis_worker import WorkerLost
+from app.api.deps import Driver, RuntimeDep
 from app.api.models import ErrorOut
 from app.api.recording_models import ReplayOpenIn, ReplaySeekIn, ReplaySpeedIn, ReplayStatusOut
 from app.api.routes.recordings import recording_path

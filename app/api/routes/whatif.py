@@ -8,8 +8,8 @@ import math
 
 from fastapi import APIRouter, HTTPException, status
 
-from app.api.deps import Control, Driver, RuntimeDep, port_errors
 from app.api.busy import BUSY
+from app.api.deps import Control, Driver, RuntimeDep, port_errors
 from app.api.models import ErrorOut
 from app.api.routes.kinematics import regions_out
 from app.api.whatif_models import GeometryAppliedOut, GeometryIn, WhatIfRegionsIn, WhatIfRegionsOut
