@@ -6,7 +6,7 @@ wheel order FL, FR, RL, RR, SI units, radians, counter-clockwise positive.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal, get_args
+from typing import Annotated, Any, ClassVar, Literal, Union, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -174,7 +174,8 @@ class ArmMsg(_TeleopIn):
 TELEOP_MESSAGES: tuple[type[_TeleopIn], ...] = (
     DriveMsg, TakeControlMsg, ReleaseControlMsg, ModeMsg, EStopMsg, EStopReleaseMsg, ArmMsg,
 )
-TeleopMsg = Annotated[TELEOP_MESSAGES, Field(discriminator="type")]  # type: ignore[valid-type]
+# Union over a tuple built at run time: `X | Y` cannot be spelled from it (hence noqa: UP007).
+TeleopMsg = Annotated[Union[TELEOP_MESSAGES], Field(discriminator="type")]  # type: ignore[valid-type]  # noqa: UP007
 
 
 def message_tag(model: type[_TeleopIn]) -> str:
