@@ -27,6 +27,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from . import priority
 from .api import errors, openapi
 from .api.routes import ROUTERS, estop, teleop
 from .collector import Collector
@@ -327,6 +328,8 @@ def serve(settings: Settings, backend_factory: BackendFactory | None = None) -> 
         print(f"archimede serve: cannot bind {where}: {error.strerror}", file=sys.stderr)
         return 1
     port = sock.getsockname()[1]
+    # Before anything starts a thread: the threads started later inherit it.
+    priority.ask_for(settings.server.nice)
     foxglove_socket = None
     if settings.foxglove.foxglove_port is not None:
         # Bound before anything starts, so a busy port is one line and exit status 1, as for --port.

@@ -148,6 +148,12 @@ class ServerSettings(_Group):
     def token_value(self) -> str | None:
         return None if self.token is None else self.token.get_secret_value()
 
+    nice: Annotated[int, Flag("--nice")] = Field(
+        -10, ge=-20, le=19,
+        description="Niceness the server asks for at start, so the control loop does not wait for other "
+        "programs' CPU (app.priority); lowering it needs root or CAP_SYS_NICE, else the server keeps its own",
+    )
+
     def public_url(self, port: int | None = None) -> str:
         """The URL a person opens (the bound port when `port` is given)."""
         host = f"[{self.host}]" if ":" in self.host else self.host

@@ -406,6 +406,7 @@ class DiagnosticsOut(_Out):
     teleop_clients: int
     viser_clients: int
     collector: CollectorOut | None = Field(None, description="The server's garbage collector (null before start-up ends)")
+    niceness: int = Field(description="The server's niceness, its threads' (lower runs first; see --nice)")
 
 
 class AcceptedOut(_Out):

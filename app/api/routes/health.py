@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
 
+from app import priority
 from app.api.deps import Control, RuntimeDep, SettingsDep
 from app.api.models import DiagnosticsOut, DriveModeOut, HealthOut, InfoOut, SpeedLimitsOut
 from backend.state import Phase
@@ -73,4 +74,5 @@ async def diagnostics(
         teleop_clients=len(request.app.state.hub),
         viser_clients=runtime.viser_clients(),
         collector=None if collector is None else collector.watch.report(),
+        niceness=priority.niceness(),
     )
