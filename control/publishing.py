@@ -45,7 +45,8 @@ class Publisher:
         self._t0 = t0
         self._full_status = full_status
         self._lock = threading.Lock()  # guards the published copies and the cache
-        self._tick = 0  # publications so far (_lock)
+        self._tick = 0  # the loop's publications so far (_lock)
+        self._version = 0  # every publication, an e-stop's between ticks too (_lock): the cache's key
         self._pub: dict[str, Any] = {
             name: np.zeros(size)
             for name, size in (
@@ -55,7 +56,7 @@ class Publisher:
             )
         }
         self._pub["predicted_path"] = np.zeros((PATH_POINTS, 2))
-        self._cache_tick = -1
+        self._cache_version = -1
         self._cache_state: RoverState | None = None
         self._hooks: tuple[TickHook, ...] = ()  # replaced under _lock, never mutated
         self._listeners: list[Callable[[], None]] = []
@@ -66,7 +67,7 @@ class Publisher:
         with self._lock:
             self._steer_limits = geometry.steer_limits
             self._full_status = full_status
-            self._cache_tick = -1  # no state built for the old rover is handed out again
+            self._cache_version = -1  # no state built for the old rover is handed out again
 
     @property
     def ticks(self) -> int:
@@ -133,6 +134,7 @@ class Publisher:
                 np.copyto(pub["predicted"], predictor.pose)
                 np.copyto(pub["predicted_path"], predictor.path)
             self._tick += 1
+            self._version += 1
 
     def publish_estop(self, generation: int, message: str) -> None:
         """Show e-stop `generation` at once, between two ticks: latched, phase e-stop, no twist and
@@ -144,20 +146,20 @@ class Publisher:
             for name in ("command", "twist", "speed_goal"):
                 pub[name][:] = 0.0
             pub["icr_commanded"][:] = pub["icr"][:] = math.nan  # stopped: no ICR
-            self._tick += 1
+            self._version += 1  # a new state, not a tick
 
     def snapshot(self) -> RoverState:
         """The latest published state (the same object until the next publication)."""
         with self._lock:
-            if self._cache_tick == self._tick and self._cache_state is not None:
+            if self._cache_version == self._version and self._cache_state is not None:
                 return self._cache_state
             started = self._pub.get("health") is not None
         # Outside our lock: status() takes the backend's own lock, and the loop must not wait on it.
         status = self._read_status() if started else None
         with self._lock:
-            if self._cache_tick != self._tick or self._cache_state is None:
+            if self._cache_version != self._version or self._cache_state is None:
                 self._cache_state = self._build_state(status)
-                self._cache_tick = self._tick
+                self._cache_version = self._version
             return self._cache_state
 
     def _read_status(self) -> BackendStatus | None:

@@ -429,8 +429,10 @@ def test_an_e_stop_is_published_on_the_callers_thread_before_the_next_tick(backe
     moving = control.snapshot()
     assert moving.phase is Phase.DRIVE and any(w.speed_goal != 0.0 for w in moving.wheels)
     woken.clear()
+    ticks = control.diagnostics()["ticks"]
     control.estop("test")
     state = control.snapshot()  # no tick since
+    assert control.diagnostics()["ticks"] == ticks  # a publication, not a tick
     assert state.estop and state.phase is Phase.ESTOP and state.estop_generation == moving.estop_generation + 1
     assert all(w.speed_goal == 0.0 for w in state.wheels) and state.twist == (0.0, 0.0, 0.0)
     assert woken and woken[0].estop
