@@ -226,8 +226,8 @@ class HostOriginGuard:
             await self.app(scope, receive, send)
             return
         self._warn(f"refused {scope.get('method', 'WebSocket')} {scope['path']}: {problem}")
-        client = scope["client"][0] if scope.get("client") else None
-        await self._tarpit.hold((client, tuple(origin_values) or tuple(host_values)))
+        # By address alone: a client could send another Origin or Host with each request.
+        await self._tarpit.hold(scope["client"][0] if scope.get("client") else None)
         await self._refuse(scope, send, problem)
 
     def _arrival(self, scope: Scope) -> frozenset[HostName]:

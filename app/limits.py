@@ -137,11 +137,14 @@ class ExpensiveLimit:
         key = client_key(scope)
         foreign = key[1] != b""
         problem = self._problem(kind, key, foreign)
-        if problem is None and kind == "compute" and rate_bounded(key) and not self._rate.take(key):
+        # The rate and the tarpit count by address (and, for the rate, foreign or not), not by
+        # the page's Origin: a script could send another Origin with each request.
+        rate_key = (key[0], b"foreign" if foreign else b"")
+        if problem is None and kind == "compute" and rate_bounded(key) and not self._rate.take(rate_key):
             problem = 429, (f"this client asked for more than {COMPUTE_RATE_HZ:g} previews or regions a second; "
                             f"retry after {RETRY_AFTER_S} s")
         if problem is not None:
-            await self._tarpit.hold(key)
+            await self._tarpit.hold(key[0])
             await _refuse(send, *problem)
             return
         clients = self._in_flight[kind]

@@ -75,6 +75,21 @@ def test_a_foreign_page_s_computations_are_bounded_in_rate_and_the_operator_s_ar
     assert statuses[burst + 2:] == [200] * (burst + 2)
 
 
+def test_a_client_that_changes_its_origin_each_time_still_has_one_rate():
+    async def scenario() -> list[int]:
+        inner = _HeldApp()
+        inner.release.set()
+        limit = ExpensiveLimit(inner, tarpit=Tarpit(hold_s=0.0))
+        statuses = []
+        for k in range(int(COMPUTE_BURST) + 2):
+            origin = [(b"origin", f"http://page{k}.example".encode())]
+            statuses.append((await _request(limit, "192.168.1.20", headers=origin))[0])
+        return statuses
+
+    statuses = asyncio.run(scenario())
+    assert 429 in statuses[int(COMPUTE_BURST):]
+
+
 class CountingTarpit(Tarpit):
     def __init__(self) -> None:
         super().__init__(hold_s=0.0)
@@ -95,7 +110,7 @@ def test_the_guard_and_the_bound_count_their_refusals_in_the_tarpit():
     guard = HostOriginGuard(inner, port=8000, bound_host="127.0.0.1", tarpit=guard_pit)
     evil = [(b"host", b"127.0.0.1:8000"), (b"origin", b"http://evil.example")]
     assert asyncio.run(scenario(guard, path="/api/reset", method="POST", headers=evil)) == 403
-    assert guard_pit.keys == [("127.0.0.1", ("http://evil.example",))]
+    assert guard_pit.keys == ["127.0.0.1"]
     assert asyncio.run(scenario(guard, path="/api/state", headers=[(b"host", b"127.0.0.1:8000")])) == 200
     assert len(guard_pit.keys) == 1  # an answered request is no refusal
 
@@ -110,4 +125,4 @@ def test_the_guard_and_the_bound_count_their_refusals_in_the_tarpit():
         await first
         return status
 
-    assert asyncio.run(two()) == 429 and limit_pit.keys == [("127.0.0.1", b"")]
+    assert asyncio.run(two()) == 429 and limit_pit.keys == ["127.0.0.1"]
